@@ -1,0 +1,119 @@
+"""What a robot plugin declares: its URDF, the joints and links that matter, and where it stands.
+
+A robot plugin is one small module of data: a :class:`RobotSpec`. Everything else (kinematics, IK,
+masks, the MuJoCo model, workspace normalisation) is machinery in :mod:`rac_core.robot` that reads it.
+
+Frames: the *world* frame is the shared tabletop frame, z up, origin at the table top centre of the
+workspace. Every robot's base is placed in that frame by ``base_position`` / ``base_yaw`` so that one
+workspace, one set of objects and one set of cameras serve every robot.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+
+__all__ = ["Workspace", "RobotSpec", "example_robot_data_dir"]
+
+
+def example_robot_data_dir() -> Path:
+    """Folder holding example-robot-data's ``robots/`` tree (URDFs and STL meshes).
+
+    Raises:
+        FileNotFoundError: example-robot-data is not installed in this environment.
+    """
+    try:
+        dist = metadata.distribution("example-robot-data")
+    except metadata.PackageNotFoundError as exc:
+        raise FileNotFoundError(
+            "example-robot-data is not installed; `pip install example-robot-data`"
+        ) from exc
+    path = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
+    if not path.is_dir():
+        raise FileNotFoundError(f"example-robot-data robots folder not found at {path}")
+    return path
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Axis-aligned box of end-effector positions, in metres, world frame.
+
+    Attributes:
+        low: (x, y, z) lower corner.
+        high: (x, y, z) upper corner.
+    """
+
+    low: tuple[float, float, float]
+    high: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        if len(self.low) != 3 or len(self.high) != 3:
+            raise ValueError(f"workspace corners need 3 values, got low={self.low} high={self.high}")
+        if any(lo >= hi for lo, hi in zip(self.low, self.high)):
+            raise ValueError(f"workspace low must be below high on every axis: low={self.low} high={self.high}")
+
+    @property
+    def centre(self) -> tuple[float, float, float]:
+        return tuple((lo + hi) / 2 for lo, hi in zip(self.low, self.high))  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """Static description of a robot arm, enough for rac_core to build everything else.
+
+    Attributes:
+        name: registry name, e.g. ``"franka"``.
+        urdf: path of the URDF; ``package://example-robot-data/robots`` URIs inside it are resolved
+            against :func:`example_robot_data_dir`.
+        ee_link: link whose frame is the tool point (between the fingers).
+        arm_joints: names of the J actuated arm joints, base to tip; the order of every joint vector.
+        gripper_joints: names of the finger joints (may be empty).
+        gripper_open: finger joint positions when fully open, one per gripper joint.
+        gripper_closed: finger joint positions when fully closed, one per gripper joint.
+        home: arm joint positions of the rest pose (J values); IK warm starts from here.
+        base_position: robot base origin in the world frame, metres.
+        base_yaw: robot base rotation about world z, radians.
+        workspace: end-effector box used for clipping and [0, 1] normalisation (RoboNet convention).
+        ee_down_rpy: roll, pitch, yaw (radians, extrinsic xyz) of the ee_link frame in the world frame
+            when the gripper points straight down with yaw 0; IK targets are this rotation followed
+            by a rotation of ``yaw`` about world z.
+        push_height: end-effector z (world) used for pushing at a fixed height.
+    """
+
+    name: str
+    urdf: Path
+    ee_link: str
+    arm_joints: tuple[str, ...]
+    home: tuple[float, ...]
+    base_position: tuple[float, float, float]
+    workspace: Workspace
+    gripper_joints: tuple[str, ...] = ()
+    gripper_open: tuple[float, ...] = ()
+    gripper_closed: tuple[float, ...] = ()
+    base_yaw: float = 0.0
+    ee_down_rpy: tuple[float, float, float] = (3.141592653589793, 0.0, 0.0)
+    push_height: float = 0.02
+    description: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        if len(self.home) != len(self.arm_joints):
+            raise ValueError(
+                f"robot {self.name!r}: home has {len(self.home)} values for {len(self.arm_joints)} arm joints"
+            )
+        if not (len(self.gripper_joints) == len(self.gripper_open) == len(self.gripper_closed)):
+            raise ValueError(
+                f"robot {self.name!r}: gripper_joints, gripper_open and gripper_closed must have equal lengths"
+            )
+
+    @property
+    def dof(self) -> int:
+        """Number of arm joints J."""
+        return len(self.arm_joints)
+
+    def resolve_urdf(self) -> Path:
+        """The URDF path, checked to exist."""
+        path = Path(self.urdf)
+        if not path.is_file():
+            raise FileNotFoundError(f"robot {self.name!r}: URDF not found: {path}")
+        return path

@@ -1,1 +1,17 @@
 """Implementations shipped with rac-core, registered through the same hooks as any plugin."""
+
+from __future__ import annotations
+
+from rac_core.hookspecs import hookimpl
+from rac_core.registry import Register
+from rac_core.world_models.static import StaticWorldConfig, StaticWorldModel
+
+
+@hookimpl
+def rac_register_world_models(register: Register) -> None:
+    register(
+        "static",
+        StaticWorldConfig,
+        StaticWorldModel.from_config,
+        description="nothing but the robot moves (baseline, no training)",
+    )

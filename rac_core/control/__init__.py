@@ -1,0 +1,5 @@
+"""Closed-loop visual MPC."""
+
+from rac_core.control.controller import Controller, PlanStep
+
+__all__ = ["Controller", "PlanStep"]

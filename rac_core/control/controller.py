@@ -1,0 +1,104 @@
+"""The visual MPC controller: observe, plan against world-model rollouts, act, repeat."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import torch
+
+from rac_core.camera import Camera
+from rac_core.protocols import ActionBounds, Cost, Goal, Objective, Observation, Planner, RobotModel, WorldModel
+
+__all__ = ["Controller", "PlanStep"]
+
+
+@dataclass
+class PlanStep:
+    """Result of one planning step.
+
+    Attributes:
+        action: [A] the action to execute now.
+        plan: [T, A] the whole planned sequence.
+        cost: cost of ``plan`` under the objective.
+        seconds: wall-clock planning time.
+        evaluations: number of candidate sequences the objective scored.
+    """
+
+    action: torch.Tensor
+    plan: torch.Tensor
+    cost: float
+    seconds: float
+    evaluations: int
+
+
+class Controller:
+    """Robot + world model + cost + planner + cameras, as returned by :func:`rac_core.build`.
+
+    The planner only ever sees ``objective(actions [B, T, A]) -> cost [B]``; the controller builds
+    that objective from the robot's analytical dynamics P_r (masks, ee states), the world model P_w
+    and the cost.
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        world_model: WorldModel,
+        cost: Cost,
+        planner: Planner,
+        cameras: list[Camera],
+        bounds: ActionBounds,
+    ) -> None:
+        if not cameras:
+            raise ValueError("a controller needs at least one camera")
+        self.robot = robot
+        self.world_model = world_model
+        self.cost = cost
+        self.planner = planner
+        self.cameras = cameras
+        self.bounds = bounds
+
+    def reset(self) -> None:
+        """Start a new episode (drops the planner's warm start)."""
+        self.planner.reset()
+
+    def objective(self, observation: Observation, goal: Goal) -> Objective:
+        """``objective(actions [B, T, A]) -> cost [B]`` for one observation and goal."""
+        self._check_images(observation.images, "observation")
+        self._check_images(goal.images, "goal")
+
+        @torch.no_grad()
+        def evaluate(actions: torch.Tensor) -> torch.Tensor:
+            robot = self.robot.rollout(observation.robot_state, actions, self.cameras)
+            prediction = self.world_model.predict(observation, actions, robot)
+            return self.cost(prediction, goal)
+
+        return evaluate
+
+    def plan(self, observation: Observation, goal: Goal) -> PlanStep:
+        """Plan from one observation; the first action of the plan is the one to execute."""
+        objective = self.objective(observation, goal)
+        evaluations = 0
+
+        def counted(actions: torch.Tensor) -> torch.Tensor:
+            nonlocal evaluations
+            evaluations += int(actions.shape[0])
+            return objective(actions)
+
+        start = time.perf_counter()
+        plan = self.planner.plan(counted, self.bounds)
+        seconds = time.perf_counter() - start
+        cost = float(objective(plan.unsqueeze(0))[0])
+        return PlanStep(action=plan[0], plan=plan, cost=cost, seconds=seconds, evaluations=evaluations)
+
+    def act(self, observation: Observation, goal: Goal) -> torch.Tensor:
+        """The action ``[A]`` to execute now."""
+        return self.plan(observation, goal).action
+
+    def _check_images(self, images: torch.Tensor, what: str) -> None:
+        expected = (len(self.cameras), self.cameras[0].height, self.cameras[0].width, 3)
+        if tuple(images.shape) != expected:
+            raise ValueError(
+                f"{what} images have shape {tuple(images.shape)}, expected [V, H, W, 3] = {list(expected)} "
+                f"for the controller's {len(self.cameras)} camera(s)"
+            )

@@ -1,0 +1,21 @@
+"""The one place where images change convention: uint8 [..., H, W, 3] <-> float [..., 3, H, W] in [0, 1]."""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = ["to_model", "to_uint8"]
+
+
+def to_model(images: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """uint8 ``[..., H, W, 3]`` -> float ``[..., 3, H, W]`` in [0, 1]."""
+    if images.dtype != torch.uint8 or images.shape[-1] != 3:
+        raise ValueError(f"expected uint8 images [..., H, W, 3], got {images.dtype} {tuple(images.shape)}")
+    return images.movedim(-1, -3).to(dtype) / 255.0
+
+
+def to_uint8(images: torch.Tensor) -> torch.Tensor:
+    """float ``[..., 3, H, W]`` in [0, 1] -> uint8 ``[..., H, W, 3]`` (values are clamped)."""
+    if images.shape[-3] != 3:
+        raise ValueError(f"expected float images [..., 3, H, W], got {tuple(images.shape)}")
+    return (images.detach().clamp(0, 1) * 255.0).round().to(torch.uint8).movedim(-3, -1)

@@ -1,0 +1,204 @@
+"""The four component protocols and the small data types they exchange.
+
+Shape letters used throughout rac: B batch (candidate action sequences), T time (planning horizon),
+V view (camera), H height, W width, J arm joints, G gripper joints, A action dimension.
+
+Image convention: uint8 [..., H, W, 3] at the edges (environment, files); float [..., 3, H, W] in
+[0, 1] inside models. :func:`rac_core.images.to_model` / ``to_uint8`` convert in one place.
+
+Action convention: an action is an end-effector displacement ``(dx, dy, dz, dyaw, gripper)`` in metres
+and radians in the world frame; ``gripper`` is an absolute command in [0, 1] (0 open, 1 closed).
+Pushing uses the first two entries (A = 2) at a fixed height.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol, runtime_checkable
+
+import torch
+
+from rac_core.camera import Camera
+
+__all__ = [
+    "RobotState",
+    "Observation",
+    "Goal",
+    "RobotRollout",
+    "Prediction",
+    "ActionBounds",
+    "Objective",
+    "RobotModel",
+    "WorldModel",
+    "Cost",
+    "Planner",
+]
+
+
+@dataclass
+class RobotState:
+    """Proprioceptive state of one robot, or a batch of them (leading dims ``...``).
+
+    Attributes:
+        joint_positions: [..., J] arm joints, radians/metres, in the robot's ``arm_joints`` order.
+        ee_pose: [..., 4] end-effector (x, y, z, yaw) in the world frame.
+        gripper: [...] gripper command in [0, 1] (0 open, 1 closed).
+    """
+
+    joint_positions: torch.Tensor
+    ee_pose: torch.Tensor
+    gripper: torch.Tensor
+
+
+@dataclass
+class Observation:
+    """What the controller sees at one time step.
+
+    Attributes:
+        images: [V, H, W, 3] uint8 RGB, one per camera, in the order of the controller's cameras.
+        robot_state: the robot's current state (unbatched).
+        depth: optional [V, H, W] float metres (camera z), used to refine robot masks.
+    """
+
+    images: torch.Tensor
+    robot_state: RobotState
+    depth: torch.Tensor | None = None
+
+
+@dataclass
+class Goal:
+    """What the controller should achieve.
+
+    Attributes:
+        images: [V, H, W, 3] uint8 goal images; rac's goals show the world without the robot.
+        ee_pose: optional [4] goal end-effector (x, y, z, yaw), used by costs with a robot term.
+        exclusion_mask: optional [V, H, W] bool pixels to ignore in the goal (e.g. a human arm).
+    """
+
+    images: torch.Tensor
+    ee_pose: torch.Tensor | None = None
+    exclusion_mask: torch.Tensor | None = None
+
+
+@dataclass
+class RobotRollout:
+    """The analytical robot dynamics P_r applied to B candidate action sequences.
+
+    Attributes:
+        ee_pose: [B, T, 4] end-effector (x, y, z, yaw) after each action, clipped to the workspace.
+        ee_state: [B, T, 5] normalised state (x, y, z in [0, 1] by the workspace, yaw, gripper).
+        joint_positions: [B, T, J] joints reached by IK.
+        masks: [B, T, V, H, W] bool robot masks per camera.
+        reachable: [B, T] bool, False where IK could not reach the clipped target.
+    """
+
+    ee_pose: torch.Tensor
+    ee_state: torch.Tensor
+    joint_positions: torch.Tensor
+    masks: torch.Tensor
+    reachable: torch.Tensor
+
+
+@dataclass
+class Prediction:
+    """A world model's prediction for B candidate action sequences.
+
+    Attributes:
+        images: [B, T, V, 3, H, W] float predicted images in [0, 1].
+        robot: the robot rollout the prediction was conditioned on (masks, ee poses).
+    """
+
+    images: torch.Tensor
+    robot: RobotRollout
+
+
+@dataclass(frozen=True)
+class ActionBounds:
+    """Per-dimension bounds of one action, each [A]."""
+
+    low: torch.Tensor
+    high: torch.Tensor
+
+    def __post_init__(self) -> None:
+        if self.low.shape != self.high.shape or self.low.ndim != 1:
+            raise ValueError(f"action bounds must be two [A] tensors, got {tuple(self.low.shape)} and {tuple(self.high.shape)}")
+        if not bool(torch.all(self.low < self.high)):
+            raise ValueError(f"action bounds need low < high on every dimension, got low={self.low.tolist()} high={self.high.tolist()}")
+
+    @property
+    def dim(self) -> int:
+        return int(self.low.shape[0])
+
+
+Objective = Callable[[torch.Tensor], torch.Tensor]
+"""``objective(actions [B, T, A]) -> cost [B]``: all a planner ever sees."""
+
+
+@runtime_checkable
+class RobotModel(Protocol):
+    """A robot arm: its analytical dynamics P_r and its pixels.
+
+    Attributes:
+        name: registry name.
+        dof: number of arm joints J.
+    """
+
+    name: str
+    dof: int
+
+    def rollout(self, state: RobotState, actions: torch.Tensor, cameras: list[Camera]) -> RobotRollout:
+        """Apply B candidate action sequences ``actions [B, T, A]`` from one ``state``: clip, IK, masks."""
+        ...
+
+    def masks(self, joint_positions: torch.Tensor, gripper: torch.Tensor, cameras: list[Camera]) -> torch.Tensor:
+        """Robot masks ``[B, V, H, W]`` bool for joints ``[B, J]`` and gripper ``[B]``."""
+        ...
+
+    def normalise(self, ee_pose: torch.Tensor) -> torch.Tensor:
+        """Map ``ee_pose [..., 4]`` to the normalised state ``[..., 4]`` (xyz in [0, 1] by the workspace)."""
+        ...
+
+
+@runtime_checkable
+class WorldModel(Protocol):
+    """The learned (or simulated) world dynamics P_w.
+
+    Attributes:
+        action_dim: A, the action size it was trained on.
+        image_size: (W, H) it predicts at.
+    """
+
+    action_dim: int
+    image_size: tuple[int, int]
+
+    def predict(self, observation: Observation, actions: torch.Tensor, robot: RobotRollout) -> Prediction:
+        """Predict images for ``actions [B, T, A]`` from one observation, given the robot's rollout."""
+        ...
+
+
+@runtime_checkable
+class Cost(Protocol):
+    """Scores predictions against a goal; lower is better."""
+
+    def __call__(self, prediction: Prediction, goal: Goal) -> torch.Tensor:
+        """Cost ``[B]`` of each candidate."""
+        ...
+
+
+@runtime_checkable
+class Planner(Protocol):
+    """Optimises action sequences against an objective; knows nothing about images or robots.
+
+    Attributes:
+        horizon: T, the length of the planned sequence.
+    """
+
+    horizon: int
+
+    def plan(self, objective: Objective, bounds: ActionBounds) -> torch.Tensor:
+        """Best action sequence ``[T, A]`` found; may warm-start from the previous call."""
+        ...
+
+    def reset(self) -> None:
+        """Forget any warm-start state (call at the start of an episode)."""
+        ...

@@ -1,0 +1,62 @@
+"""What every component kind must satisfy: registered, default config valid, builds, implements its protocol."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import pytest
+
+from rac_core.build import build_component
+from rac_core.config import CameraConfig
+from rac_core.plugins import PluginHost
+from rac_core.registry import BuildContext, Component, ComponentConfig, Registration, Registry
+
+
+class ComponentContract:
+    """Base contract. Subclasses set ``component`` and ``kind``; ``config`` holds extra fields.
+
+    Fixtures available to subclasses: ``registry``, ``registration``, ``component_config``,
+    ``context`` and ``built`` (the component built from ``config``).
+    """
+
+    component: ClassVar[Component]
+    kind: ClassVar[str]
+    config: ClassVar[dict[str, Any]] = {}
+
+    @pytest.fixture(scope="class")
+    def registry(self) -> Registry:
+        host = PluginHost().load()
+        owner = next((p for p in host.plugins if p.status == "failed"), None)
+        assert (self.component, self.kind) in [k for p in host.plugins for k in p.kinds], (
+            f"{self.component} kind {self.kind!r} is not registered by any installed plugin"
+            + (f"; failed plugin {owner.name}: {owner.error}" if owner else "")
+        )
+        return host.registry
+
+    @pytest.fixture(scope="class")
+    def registration(self, registry: Registry) -> Registration[Any]:
+        return registry.get(self.component, self.kind)
+
+    @pytest.fixture(scope="class")
+    def component_config(self, registration: Registration[Any]) -> ComponentConfig:
+        return registration.config_model.model_validate({"kind": self.kind, **self.config})
+
+    @pytest.fixture(scope="class")
+    def context(self) -> BuildContext:
+        return BuildContext(cameras=[CameraConfig().to_camera()])
+
+    @pytest.fixture(scope="class")
+    def built(self, component_config: ComponentConfig, context: BuildContext, registry: Registry) -> Any:
+        return build_component(self.component, component_config, context, registry)
+
+    def test_registered_with_description(self, registration: Registration[Any]) -> None:
+        assert registration.description, f"{self.kind!r} should register a one-line description"
+
+    def test_config_rejects_unknown_fields(self, registration: Registration[Any]) -> None:
+        from pydantic import ValidationError
+
+        with pytest.raises(ValidationError):
+            registration.config_model.model_validate({"kind": self.kind, **self.config, "no_such_field_xyz": 1})
+
+    def test_builds(self, built: Any) -> None:
+        assert built is not None

@@ -1,0 +1,1 @@
+"""World models P_w shipped with rac-core."""

@@ -73,5 +73,28 @@ def config_schema_command(
         console.print(f"wrote {out}")
 
 
+@app.command("calibrate")
+def calibrate_command(
+    correspondences: Path = typer.Argument(..., help="CSV (x,y,z,u,v) or JSON of end-effector positions and their pixels."),
+    intrinsics: Path = typer.Option(..., "--intrinsics", "-i", help="Camera JSON or {K, width, height} JSON."),
+    out: Path = typer.Option(..., "--out", "-o", help="Camera file to write (JSON)."),
+    name: str | None = typer.Option(None, help="View name (default: the output file's stem)."),
+) -> None:
+    """Estimate a camera's extrinsics from >= 6 annotated end-effector positions."""
+    from rac_core.calibration import CalibrationError, run_calibration
+
+    try:
+        result = run_calibration(correspondences, intrinsics, out, name=name)
+    except CalibrationError as exc:
+        errors.print(f"[red]calibration failed: {exc}[/red]", highlight=False)
+        raise typer.Exit(1) from None
+    centre = ", ".join(f"{v:.3f}" for v in result.camera.center)
+    console.print(
+        f"wrote {out}: {len(result.residuals_px)} points, reprojection RMSE {result.rmse_px:.2f} px, "
+        f"max {result.residuals_px.max():.2f} px; camera centre ({centre}) m",
+        highlight=False,
+    )
+
+
 def main() -> None:  # pragma: no cover - console entry point
     app()

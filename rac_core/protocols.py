@@ -58,11 +58,14 @@ class Observation:
         images: [V, H, W, 3] uint8 RGB, one per camera, in the order of the controller's cameras.
         robot_state: the robot's current state (unbatched).
         depth: optional [V, H, W] float metres (camera z), used to refine robot masks.
+        robot_masks: optional [V, H, W] bool robot pixels; the controller renders them from the
+            robot state when absent.
     """
 
     images: torch.Tensor
     robot_state: RobotState
     depth: torch.Tensor | None = None
+    robot_masks: torch.Tensor | None = None
 
 
 @dataclass

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 
@@ -66,6 +66,10 @@ class Controller:
         """``objective(actions [B, T, A]) -> cost [B]`` for one observation and goal."""
         self._check_images(observation.images, "observation")
         self._check_images(goal.images, "goal")
+        if observation.robot_masks is None:
+            state = observation.robot_state
+            masks = self.robot.masks(state.joint_positions[None], state.gripper.reshape(1), self.cameras)[0]
+            observation = replace(observation, robot_masks=masks)
 
         @torch.no_grad()
         def evaluate(actions: torch.Tensor) -> torch.Tensor:

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 
+import torch
+
 __all__ = ["Workspace", "RobotSpec", "example_robot_data_dir"]
 
 
@@ -56,6 +58,26 @@ class Workspace:
     @property
     def centre(self) -> tuple[float, float, float]:
         return tuple((lo + hi) / 2 for lo, hi in zip(self.low, self.high))  # type: ignore[return-value]
+
+    def _bounds(self, like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        low = torch.tensor(self.low, dtype=like.dtype, device=like.device)
+        high = torch.tensor(self.high, dtype=like.dtype, device=like.device)
+        return low, high
+
+    def clip(self, xyz: torch.Tensor) -> torch.Tensor:
+        """Clamp positions ``[..., 3]`` into the box."""
+        low, high = self._bounds(xyz)
+        return torch.maximum(torch.minimum(xyz, high), low)
+
+    def normalise(self, xyz: torch.Tensor) -> torch.Tensor:
+        """Positions ``[..., 3]`` in metres -> [0, 1] per axis (RoboNet convention)."""
+        low, high = self._bounds(xyz)
+        return (xyz - low) / (high - low)
+
+    def denormalise(self, unit: torch.Tensor) -> torch.Tensor:
+        """Inverse of :meth:`normalise`: ``[..., 3]`` in [0, 1] -> metres."""
+        low, high = self._bounds(unit)
+        return low + unit * (high - low)
 
 
 @dataclass(frozen=True)

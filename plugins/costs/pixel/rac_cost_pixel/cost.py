@@ -1,0 +1,63 @@
+"""The pixel cost: mean squared error between predicted and goal images over the whole image."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+
+from rac_core.images import to_model
+from rac_core.protocols import Goal, Prediction
+from rac_core.registry import BuildContext, ComponentConfig
+
+__all__ = ["PixelCostConfig", "PixelCost"]
+
+Steps = Literal["last", "all"]
+
+
+class PixelCostConfig(ComponentConfig):
+    """Config of the ``pixel`` cost.
+
+    Attributes:
+        steps: ``"last"`` scores the final predicted image only; ``"all"`` sums the per-step costs.
+    """
+
+    kind: str = "pixel"
+    steps: Steps = "last"
+
+
+class PixelCost:
+    """Visual Foresight cost: ``mean((predicted - goal)^2)`` over views, channels and pixels.
+
+    Every pixel counts, the robot's included, which is why a robot in the prediction but absent
+    from the goal dominates this cost; the ``ra`` cost exists to avoid that.
+    """
+
+    def __init__(self, steps: Steps = "last") -> None:
+        self.steps = steps
+
+    @classmethod
+    def from_config(cls, config: PixelCostConfig, context: BuildContext) -> "PixelCost":
+        return cls(steps=config.steps)
+
+    def __call__(self, prediction: Prediction, goal: Goal) -> torch.Tensor:
+        """Cost ``[B]`` of ``prediction.images [B, T, V, 3, H, W]`` against ``goal.images [V, H, W, 3]``."""
+        images = prediction.images
+        target = _goal_images(images, goal)  # [V, 3, H, W]
+        if self.steps == "last":
+            images = images[:, -1:]
+        per_step = (images - target).square().mean(dim=(2, 3, 4, 5))  # [B, S]
+        return per_step.sum(dim=1)
+
+
+def _goal_images(images: torch.Tensor, goal: Goal) -> torch.Tensor:
+    """Goal images as float ``[V, 3, H, W]`` on the predictions' device, checked against them."""
+    if images.ndim != 6 or images.shape[3] != 3:
+        raise ValueError(f"predicted images must be [B, T, V, 3, H, W], got {tuple(images.shape)}")
+    V, _, H, W = images.shape[2:]
+    if tuple(goal.images.shape) != (V, H, W, 3):
+        raise ValueError(
+            f"goal images have shape {tuple(goal.images.shape)} but predicted images {tuple(images.shape)} "
+            f"need goal images [V, H, W, 3] = {[V, H, W, 3]}"
+        )
+    return to_model(goal.images, images.dtype).to(images.device)

@@ -1,0 +1,118 @@
+"""The robot-aware cost: ``ee_weight * ||ee - ee_goal|| + squared pixel error over world pixels``."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+from pydantic import Field
+
+from rac_core.images import to_model
+from rac_core.protocols import Goal, Prediction
+from rac_core.registry import BuildContext, ComponentConfig
+
+__all__ = ["RobotAwareCostConfig", "RobotAwareCost"]
+
+Steps = Literal["last", "all"]
+
+
+class RobotAwareCostConfig(ComponentConfig):
+    """Config of the ``ra`` cost (the paper's Eq. for the robot-aware cost, lambda = ``ee_weight``).
+
+    Attributes:
+        ee_weight: weight of the end-effector term; 0 (pushing) gives the world-only cost, > 0 needs
+            goals with an ``ee_pose``.
+        steps: ``"last"`` scores the final predicted step only; ``"all"`` sums the per-step costs.
+    """
+
+    kind: str = "ra"
+    ee_weight: float = Field(0.0, ge=0.0)
+    steps: Steps = "last"
+
+
+class RobotAwareCost:
+    """Scores the robot and the world separately, so the robot's pixels never count.
+
+    Per candidate and step the world term is the squared RGB error summed over world pixels, divided
+    by ``3 x`` their number, i.e. the mean squared error over world pixels; with no robot and no
+    exclusion mask it equals the ``pixel`` cost. World pixels are those outside both the predicted
+    robot mask and the goal's exclusion mask (the robot or a human arm in the goal image). A step
+    whose pixels are all excluded has a world term of 0. The robot term is the Euclidean distance
+    between predicted and goal end-effector positions (x, y, z), in metres.
+    """
+
+    def __init__(self, ee_weight: float = 0.0, steps: Steps = "last") -> None:
+        if ee_weight < 0:
+            raise ValueError(f"ee_weight must be >= 0, got {ee_weight}")
+        self.ee_weight = ee_weight
+        self.steps = steps
+
+    @classmethod
+    def from_config(cls, config: RobotAwareCostConfig, context: BuildContext) -> "RobotAwareCost":
+        return cls(ee_weight=config.ee_weight, steps=config.steps)
+
+    def __call__(self, prediction: Prediction, goal: Goal) -> torch.Tensor:
+        """Cost ``[B]``.
+
+        Uses ``prediction.images [B, T, V, 3, H, W]``, ``prediction.robot.masks [B, T, V, H, W]``,
+        ``prediction.robot.ee_pose [B, T, 4]`` (only when ``ee_weight > 0``) and the goal's
+        ``images [V, H, W, 3]``, ``exclusion_mask [V, H, W]`` and ``ee_pose [4]``.
+        """
+        images = prediction.images
+        target = _goal_images(images, goal)  # [V, 3, H, W]
+        masks = prediction.robot.masks
+        if tuple(masks.shape) != tuple(images.shape[:3] + images.shape[4:]):
+            raise ValueError(
+                f"robot masks have shape {tuple(masks.shape)} but predicted images {tuple(images.shape)} "
+                f"need masks [B, T, V, H, W] = {list(images.shape[:3] + images.shape[4:])}"
+            )
+        steps = slice(-1, None) if self.steps == "last" else slice(None)
+        images, excluded = images[:, steps], masks[:, steps].bool()
+        if goal.exclusion_mask is not None:
+            excluded = excluded | _exclusion_mask(goal.exclusion_mask, target).to(images.device)
+
+        # Zero the excluded pixels of the difference in place (it is a fresh tensor): one pass, no float mask.
+        difference = images - target  # [B, S, V, 3, H, W]
+        difference.masked_fill_(excluded.unsqueeze(3), 0.0)
+        squared = torch.linalg.vector_norm(difference.flatten(2), dim=2).square()  # [B, S]
+        pixels = excluded.flatten(2).logical_not().sum(dim=2).to(images.dtype)  # world pixels [B, S]
+        per_step = squared / (3.0 * pixels.clamp_min(1.0))
+        if self.ee_weight > 0:
+            distance = _ee_distance(prediction.robot.ee_pose, goal, prediction.images.shape[:2])  # [B, T]
+            per_step = per_step + self.ee_weight * distance[:, steps]
+        return per_step.sum(dim=1)
+
+
+def _goal_images(images: torch.Tensor, goal: Goal) -> torch.Tensor:
+    """Goal images as float ``[V, 3, H, W]`` on the predictions' device, checked against them."""
+    if images.ndim != 6 or images.shape[3] != 3:
+        raise ValueError(f"predicted images must be [B, T, V, 3, H, W], got {tuple(images.shape)}")
+    V, _, H, W = images.shape[2:]
+    if tuple(goal.images.shape) != (V, H, W, 3):
+        raise ValueError(
+            f"goal images have shape {tuple(goal.images.shape)} but predicted images {tuple(images.shape)} "
+            f"need goal images [V, H, W, 3] = {[V, H, W, 3]}"
+        )
+    return to_model(goal.images, images.dtype).to(images.device)
+
+
+def _exclusion_mask(mask: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """The goal's exclusion mask ``[V, H, W]`` as bool, checked against the goal images ``[V, 3, H, W]``."""
+    expected = (target.shape[0], *target.shape[2:])
+    if tuple(mask.shape) != expected:
+        raise ValueError(f"goal exclusion_mask has shape {tuple(mask.shape)}, expected [V, H, W] = {list(expected)}")
+    return mask.bool()
+
+
+def _ee_distance(ee_pose: torch.Tensor, goal: Goal, batch_time: torch.Size) -> torch.Tensor:
+    """Euclidean distance ``[B, T]`` between predicted and goal end-effector positions."""
+    if goal.ee_pose is None:
+        raise ValueError(
+            "the ra cost has ee_weight > 0 but the goal has no ee_pose; give Goal.ee_pose or set ee_weight: 0"
+        )
+    if tuple(ee_pose.shape) != (*batch_time, 4):
+        raise ValueError(f"predicted ee_pose has shape {tuple(ee_pose.shape)}, expected [B, T, 4] = {[*batch_time, 4]}")
+    if tuple(goal.ee_pose.shape) != (4,):
+        raise ValueError(f"goal ee_pose has shape {tuple(goal.ee_pose.shape)}, expected [4] (x, y, z, yaw)")
+    target = goal.ee_pose[:3].to(ee_pose.device, ee_pose.dtype)
+    return torch.linalg.vector_norm(ee_pose[..., :3] - target, dim=-1)

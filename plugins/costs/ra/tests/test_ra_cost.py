@@ -1,0 +1,132 @@
+import pytest
+import torch
+from pydantic import ValidationError
+
+from rac_core.images import to_model
+from rac_core.protocols import Goal
+from rac_core.testing.costs import CostContract, make_goal, make_prediction
+from rac_cost_ra import RobotAwareCost, RobotAwareCostConfig
+
+
+class TestRobotAwareCost(CostContract):
+    kind = "ra"
+
+
+class TestRobotAwareCostWithEndEffector(CostContract):
+    kind = "ra"
+    config = {"ee_weight": 2.0, "steps": "all"}
+    views = 2
+
+
+@pytest.fixture
+def data():
+    generator = torch.Generator().manual_seed(0)
+    return make_prediction(generator, 4, 3, 2, 6, 8), make_goal(generator, 2, 6, 8)
+
+
+def _invert_where(prediction, where):
+    """Change every pixel selected by ``where [B, T, V, H, W]``."""
+    prediction.images = torch.where(where.unsqueeze(3), 1.0 - prediction.images, prediction.images)
+
+
+def test_ignores_changes_inside_the_robot_mask(data):
+    prediction, goal = data
+    before = RobotAwareCost()(prediction, goal)
+    _invert_where(prediction, prediction.robot.masks)
+    torch.testing.assert_close(RobotAwareCost()(prediction, goal), before)
+
+
+def test_ignores_changes_inside_the_goal_exclusion_mask(data):
+    prediction, goal = data
+    goal.exclusion_mask = torch.zeros(2, 6, 8, dtype=torch.bool)
+    goal.exclusion_mask[1, 2:5, 3:7] = True  # e.g. a human arm in the second view's goal image
+    before = RobotAwareCost()(prediction, goal)
+    _invert_where(prediction, goal.exclusion_mask.expand_as(prediction.robot.masks))
+    torch.testing.assert_close(RobotAwareCost()(prediction, goal), before)
+
+
+def test_sees_changes_outside_the_masks(data):
+    prediction, goal = data
+    before = RobotAwareCost()(prediction, goal)
+    world = ~prediction.robot.masks
+    world[1:] = False  # only candidate 0 changes
+    _invert_where(prediction, world)
+    after = RobotAwareCost()(prediction, goal)
+    assert after[0] != before[0]
+    torch.testing.assert_close(after[1:], before[1:])
+
+
+def test_is_the_mean_squared_error_over_world_pixels(data):
+    prediction, goal = data
+    world = ~prediction.robot.masks[:, -1]  # [B, V, H, W]
+    squared = (prediction.images[:, -1] - to_model(goal.images)).square().sum(2)
+    expected = (squared * world).flatten(1).sum(1) / (3 * world.flatten(1).sum(1))
+    torch.testing.assert_close(RobotAwareCost()(prediction, goal), expected)
+
+
+def test_without_masks_equals_the_pixel_mean_squared_error(data):
+    prediction, goal = data
+    prediction.robot.masks = torch.zeros_like(prediction.robot.masks)
+    expected = (prediction.images[:, -1] - to_model(goal.images)).square().flatten(1).mean(1)
+    torch.testing.assert_close(RobotAwareCost()(prediction, goal), expected)
+
+
+def test_no_world_pixels_gives_a_finite_zero_world_term(data):
+    prediction, goal = data
+    prediction.robot.masks = torch.ones_like(prediction.robot.masks)
+    torch.testing.assert_close(RobotAwareCost()(prediction, goal), torch.zeros(4))
+
+
+def test_ee_term_is_weighted_end_effector_distance(data):
+    prediction, goal = data
+    world_only = RobotAwareCost()(prediction, goal)
+    distance = torch.linalg.vector_norm(prediction.robot.ee_pose[:, -1, :3] - goal.ee_pose[:3], dim=-1)
+    torch.testing.assert_close(RobotAwareCost(ee_weight=3.0)(prediction, goal), world_only + 3.0 * distance)
+
+
+def test_ee_term_ignores_yaw(data):
+    prediction, goal = data
+    before = RobotAwareCost(ee_weight=1.0)(prediction, goal)
+    prediction.robot.ee_pose[..., 3] += 1.0
+    torch.testing.assert_close(RobotAwareCost(ee_weight=1.0)(prediction, goal), before)
+
+
+def test_ee_weight_without_goal_pose_is_a_clear_error(data):
+    prediction, goal = data
+    with pytest.raises(ValueError, match="ee_pose"):
+        RobotAwareCost(ee_weight=1.0)(prediction, Goal(images=goal.images))
+    RobotAwareCost()(prediction, Goal(images=goal.images))  # the world-only cost needs none
+
+
+def test_all_steps_sums_per_step_costs(data):
+    prediction, goal = data
+    cost = RobotAwareCost(ee_weight=0.5, steps="all")
+    per_step = []
+    for t in range(3):
+        prediction_t = make_prediction(torch.Generator(), 4, 1, 2, 6, 8)
+        prediction_t.images = prediction.images[:, t : t + 1]
+        prediction_t.robot.masks = prediction.robot.masks[:, t : t + 1]
+        prediction_t.robot.ee_pose = prediction.robot.ee_pose[:, t : t + 1]
+        per_step.append(RobotAwareCost(ee_weight=0.5)(prediction_t, goal))
+    torch.testing.assert_close(cost(prediction, goal), torch.stack(per_step).sum(0))
+    last = RobotAwareCost(ee_weight=0.5)(prediction, goal)
+    torch.testing.assert_close(last, per_step[-1])
+
+
+def test_mask_shape_mismatch_names_both_shapes(data):
+    prediction, goal = data
+    prediction.robot.masks = prediction.robot.masks[..., :-1]
+    with pytest.raises(ValueError, match=r"\(4, 3, 2, 6, 7\).*\(4, 3, 2, 3, 6, 8\)"):
+        RobotAwareCost()(prediction, goal)
+
+
+def test_exclusion_mask_shape_mismatch_is_a_value_error(data):
+    prediction, goal = data
+    goal.exclusion_mask = torch.zeros(1, 6, 8, dtype=torch.bool)
+    with pytest.raises(ValueError, match=r"exclusion_mask.*\(1, 6, 8\).*\[2, 6, 8\]"):
+        RobotAwareCost()(prediction, goal)
+
+
+def test_config_rejects_negative_ee_weight():
+    with pytest.raises(ValidationError, match="ee_weight"):
+        RobotAwareCostConfig(ee_weight=-1.0)

@@ -1,0 +1,103 @@
+"""The cross-entropy method over action sequences, with the iCEM options (Pinneri et al., 2020)."""
+
+from __future__ import annotations
+
+import torch
+
+from rac_core.protocols import ActionBounds, Objective
+from rac_core.registry import BuildContext
+from rac_planner_cem.config import CemConfig
+from rac_planner_cem.noise import coloured_noise
+
+__all__ = ["CemPlanner"]
+
+
+class CemPlanner:
+    """Iteratively refits a diagonal Gaussian over ``[T, A]`` sequences to the lowest-cost samples.
+
+    Each iteration draws ``config.population(i)`` sequences ``mean + std * noise`` clipped to the
+    bounds, adds the carried-over elites (and with ``keep_best`` the mean and the best so far),
+    scores them with the objective in one batch and refits mean and std to the ``elites`` best. The
+    returned plan is the final mean, or with ``keep_best`` the best sequence evaluated in this step.
+
+    Args:
+        config: validated settings.
+        device: where samples are drawn; the bounds given to :meth:`plan` must live there too.
+        seed: seed of the planner's own generator; :meth:`reset` restores it.
+    """
+
+    def __init__(self, config: CemConfig, device: torch.device | str = "cpu", seed: int = 0) -> None:
+        self.config = config
+        self.horizon = config.horizon
+        self.device = torch.device(device)
+        self.seed = seed
+        self._generator = torch.Generator(device=self.device)
+        self.reset()
+
+    @classmethod
+    def from_config(cls, config: CemConfig, context: BuildContext) -> "CemPlanner":
+        return cls(config, device=context.device, seed=context.seed)
+
+    def reset(self) -> None:
+        """Forget the warm start and reseed, so every episode plans as a freshly built planner would."""
+        self._generator.manual_seed(self.seed)
+        self._mean: torch.Tensor | None = None  # [T, A] final mean of the previous step
+        self._carry: torch.Tensor | None = None  # [K, T, A] elites carried into the next step
+
+    def plan(self, objective: Objective, bounds: ActionBounds) -> torch.Tensor:
+        """Best action sequence ``[T, A]`` within ``bounds`` for ``objective(actions [B, T, A]) -> [B]``."""
+        cfg = self.config
+        low, high = bounds.low.to(self.device), bounds.high.to(self.device)
+        prior = ((low + high) / 2).expand(self.horizon, -1)
+        mean = prior.clone()
+        carried = None
+        if cfg.warm_start and self._mean is not None and self._mean.shape == prior.shape:
+            mean = _shift(self._mean)
+            carried = None if self._carry is None else _shift(self._carry)
+        std = (cfg.init_std * (high - low)).expand(self.horizon, -1)
+        keep = round(cfg.carry_over * cfg.elites)
+        best, best_cost = None, float("inf")
+        for iteration in range(cfg.iterations):
+            noise = coloured_noise(
+                cfg.population(iteration),
+                self.horizon,
+                bounds.dim,
+                cfg.beta,
+                self._generator,
+                device=self.device,
+                dtype=low.dtype,
+            )
+            candidates = [torch.clamp(mean + std * noise, low, high)]
+            if carried is not None:
+                candidates.append(carried)
+            if cfg.keep_best:
+                # The mean itself is a candidate: on smooth objectives it beats every single sample.
+                candidates.append(mean.unsqueeze(0))
+                if best is not None:
+                    candidates.append(best.unsqueeze(0))
+            population = torch.cat(candidates)
+            costs = _evaluate(objective, population)
+            order = torch.topk(costs, cfg.elites, largest=False).indices
+            elites = population[order]
+            mean, std = elites.mean(dim=0), elites.std(dim=0, correction=0)
+            if costs[order[0]] < best_cost:
+                best, best_cost = elites[0].clone(), float(costs[order[0]])
+            carried = elites[:keep] if keep else None
+        self._mean, self._carry = mean, carried
+        return best if cfg.keep_best and best is not None else mean.clone()
+
+
+def _shift(sequences: torch.Tensor) -> torch.Tensor:
+    """``[..., T, A]`` one step on: drop the executed first step and repeat the last one."""
+    return torch.cat([sequences[..., 1:, :], sequences[..., -1:, :]], dim=-2)
+
+
+def _evaluate(objective: Objective, actions: torch.Tensor) -> torch.Tensor:
+    """``objective(actions)`` checked to be ``[B]``; NaN costs rank last."""
+    costs = objective(actions)
+    if not isinstance(costs, torch.Tensor) or tuple(costs.shape) != (actions.shape[0],):
+        shape = tuple(costs.shape) if isinstance(costs, torch.Tensor) else type(costs).__name__
+        raise ValueError(
+            f"objective must return costs [B] = [{actions.shape[0]}] for actions {tuple(actions.shape)}, got {shape}"
+        )
+    return torch.nan_to_num(costs.detach().to(actions.device), nan=float("inf"))

@@ -189,7 +189,7 @@ def load_config(source: ConfigSource, registry: Registry | None = None) -> Contr
             continue
         model = registry.get(component, raw["kind"]).config_model
         try:
-            sections[component] = model.model_validate(raw)
+            sections[component] = model.model_validate(raw, context={"registry": registry})
         except ValidationError as exc:
             problems.extend(_problems(exc, component))
     rest = {k: v for k, v in data.items() if k not in COMPONENTS}

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["to_model", "to_uint8"]
+__all__ = ["to_model", "to_uint8", "goal_images_for"]
 
 
 def to_model(images: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -19,3 +19,21 @@ def to_uint8(images: torch.Tensor) -> torch.Tensor:
     if images.shape[-3] != 3:
         raise ValueError(f"expected float images [..., 3, H, W], got {tuple(images.shape)}")
     return (images.detach().clamp(0, 1) * 255.0).round().to(torch.uint8).movedim(-3, -1)
+
+
+def goal_images_for(predicted: torch.Tensor, goal_images: torch.Tensor) -> torch.Tensor:
+    """Goal images uint8 ``[V, H, W, 3]`` as float ``[V, 3, H, W]`` matching predictions ``[B, T, V, 3, H, W]``.
+
+    Raises:
+        ValueError: the predictions are not ``[B, T, V, 3, H, W]`` or the goal does not match their
+            views and size (the message gives both shapes).
+    """
+    if predicted.ndim != 6 or predicted.shape[3] != 3:
+        raise ValueError(f"predicted images must be [B, T, V, 3, H, W], got {tuple(predicted.shape)}")
+    V, _, H, W = predicted.shape[2:]
+    if tuple(goal_images.shape) != (V, H, W, 3):
+        raise ValueError(
+            f"goal images have shape {tuple(goal_images.shape)} but predicted images {tuple(predicted.shape)} "
+            f"need goal images [V, H, W, 3] = {[V, H, W, 3]}"
+        )
+    return to_model(goal_images, predicted.dtype).to(predicted.device)

@@ -55,12 +55,14 @@ class BuildContext:
         seed: the controller's random seed.
         cameras: the controller's cameras, in view order.
         robot: the robot model, set once it is built (None while building the robot itself).
+        registry: the registry the config was validated against (for components that build others).
     """
 
     device: torch.device = field(default_factory=lambda: torch.device("cpu"))
     seed: int = 0
     cameras: list[Camera] = field(default_factory=list)
     robot: Any = None
+    registry: "Registry | None" = None
 
 
 class Factory(Protocol[ConfigT]):

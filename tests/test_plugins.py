@@ -91,6 +91,9 @@ def test_template_plugin_installs_lists_builds_and_uninstalls(tmp_path: Path, in
     cost = build_component("cost", config, BuildContext(), host.registry)
     assert callable(cost)
 
+    contract = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(copy / "tests")], capture_output=True, text=True)
+    assert contract.returncode == 0, "the template must pass its contract suite:\n" + contract.stdout[-2000:]
+
     subprocess.run([sys.executable, "-m", "pip", "uninstall", "-y", "-q", "rac-cost-example"], check=True)
     reset()
     assert "example_l1" not in rac("plugins").stdout

@@ -12,5 +12,7 @@ point), so a passing suite means the plugin works when users ``pip install`` it.
 """
 
 from rac_core.testing.contract import ComponentContract
+from rac_core.testing.costs import CostContract
+from rac_core.testing.planners import PlannerContract
 
-__all__ = ["ComponentContract"]
+__all__ = ["ComponentContract", "CostContract", "PlannerContract"]

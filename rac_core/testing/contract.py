@@ -24,30 +24,35 @@ class ComponentContract:
     config: ClassVar[dict[str, Any]] = {}
 
     @pytest.fixture(scope="class")
-    def registry(self) -> Registry:
+    @classmethod
+    def registry(cls) -> Registry:
         host = PluginHost().load()
         owner = next((p for p in host.plugins if p.status == "failed"), None)
-        assert (self.component, self.kind) in [k for p in host.plugins for k in p.kinds], (
-            f"{self.component} kind {self.kind!r} is not registered by any installed plugin"
+        assert (cls.component, cls.kind) in [k for p in host.plugins for k in p.kinds], (
+            f"{cls.component} kind {cls.kind!r} is not registered by any installed plugin"
             + (f"; failed plugin {owner.name}: {owner.error}" if owner else "")
         )
         return host.registry
 
     @pytest.fixture(scope="class")
-    def registration(self, registry: Registry) -> Registration[Any]:
-        return registry.get(self.component, self.kind)
+    @classmethod
+    def registration(cls, registry: Registry) -> Registration[Any]:
+        return registry.get(cls.component, cls.kind)
 
     @pytest.fixture(scope="class")
-    def component_config(self, registration: Registration[Any]) -> ComponentConfig:
-        return registration.config_model.model_validate({"kind": self.kind, **self.config})
+    @classmethod
+    def component_config(cls, registration: Registration[Any]) -> ComponentConfig:
+        return registration.config_model.model_validate({"kind": cls.kind, **cls.config})
 
     @pytest.fixture(scope="class")
-    def context(self) -> BuildContext:
+    @classmethod
+    def context(cls) -> BuildContext:
         return BuildContext(cameras=[CameraConfig().to_camera()])
 
     @pytest.fixture(scope="class")
-    def built(self, component_config: ComponentConfig, context: BuildContext, registry: Registry) -> Any:
-        return build_component(self.component, component_config, context, registry)
+    @classmethod
+    def built(cls, component_config: ComponentConfig, context: BuildContext, registry: Registry) -> Any:
+        return build_component(cls.component, component_config, context, registry)
 
     def test_registered_with_description(self, registration: Registration[Any]) -> None:
         assert registration.description, f"{self.kind!r} should register a one-line description"

@@ -11,7 +11,7 @@ from typing import Literal
 import torch
 
 import rac_core
-from rac_core.images import to_model
+from rac_core.images import goal_images_for
 
 
 class L1CostConfig(rac_core.ComponentConfig):
@@ -33,10 +33,8 @@ class L1Cost:
 
     def __call__(self, prediction: rac_core.Prediction, goal: rac_core.Goal) -> torch.Tensor:
         """Cost [B] of predicted images [B, T, V, 3, H, W] against goal images [V, H, W, 3]."""
+        target = goal_images_for(prediction.images, goal.images)  # [V, 3, H, W]
         images = prediction.images if self.steps == "all" else prediction.images[:, -1:]
-        target = to_model(goal.images).to(images)  # [V, 3, H, W]
-        if images.shape[2:] != target.shape:
-            raise ValueError(f"prediction [V, 3, H, W] = {list(images.shape[2:])} does not match goal {list(target.shape)}")
         return (images - target).abs().mean(dim=(2, 3, 4, 5)).sum(dim=1)
 
 

@@ -1,6 +1,5 @@
-from rac_core.testing import ComponentContract
+from rac_core.testing import CostContract
 
 
-class TestExampleCost(ComponentContract):
-    component = "cost"
+class TestExampleCost(CostContract):
     kind = "example_l1"

@@ -104,7 +104,7 @@ class MultiviewCost:
     def from_config(cls, config: MultiviewCostConfig, context: BuildContext) -> "MultiviewCost":
         from rac_core.build import build_component
 
-        inner = build_component("cost", config.inner, context, _registry())
+        inner = build_component("cost", config.inner, context, context.registry or _registry())
         return cls(inner, weights=config.weights, reduce=config.reduce, steps=config.steps)
 
     def __call__(self, prediction: Prediction, goal: Goal) -> torch.Tensor:

@@ -6,7 +6,7 @@ from typing import Literal
 
 import torch
 
-from rac_core.images import to_model
+from rac_core.images import goal_images_for
 from rac_core.protocols import Goal, Prediction
 from rac_core.registry import BuildContext, ComponentConfig
 
@@ -43,21 +43,9 @@ class PixelCost:
     def __call__(self, prediction: Prediction, goal: Goal) -> torch.Tensor:
         """Cost ``[B]`` of ``prediction.images [B, T, V, 3, H, W]`` against ``goal.images [V, H, W, 3]``."""
         images = prediction.images
-        target = _goal_images(images, goal)  # [V, 3, H, W]
+        target = goal_images_for(images, goal.images)  # [V, 3, H, W]
         if self.steps == "last":
             images = images[:, -1:]
         per_step = (images - target).square().mean(dim=(2, 3, 4, 5))  # [B, S]
         return per_step.sum(dim=1)
 
-
-def _goal_images(images: torch.Tensor, goal: Goal) -> torch.Tensor:
-    """Goal images as float ``[V, 3, H, W]`` on the predictions' device, checked against them."""
-    if images.ndim != 6 or images.shape[3] != 3:
-        raise ValueError(f"predicted images must be [B, T, V, 3, H, W], got {tuple(images.shape)}")
-    V, _, H, W = images.shape[2:]
-    if tuple(goal.images.shape) != (V, H, W, 3):
-        raise ValueError(
-            f"goal images have shape {tuple(goal.images.shape)} but predicted images {tuple(images.shape)} "
-            f"need goal images [V, H, W, 3] = {[V, H, W, 3]}"
-        )
-    return to_model(goal.images, images.dtype).to(images.device)

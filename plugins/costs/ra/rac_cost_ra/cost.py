@@ -7,7 +7,7 @@ from typing import Literal
 import torch
 from pydantic import Field
 
-from rac_core.images import to_model
+from rac_core.images import goal_images_for
 from rac_core.protocols import Goal, Prediction
 from rac_core.registry import BuildContext, ComponentConfig
 
@@ -59,7 +59,7 @@ class RobotAwareCost:
         ``images [V, H, W, 3]``, ``exclusion_mask [V, H, W]`` and ``ee_pose [4]``.
         """
         images = prediction.images
-        target = _goal_images(images, goal)  # [V, 3, H, W]
+        target = goal_images_for(images, goal.images)  # [V, 3, H, W]
         masks = prediction.robot.masks
         if tuple(masks.shape) != tuple(images.shape[:3] + images.shape[4:]):
             raise ValueError(
@@ -82,18 +82,6 @@ class RobotAwareCost:
             per_step = per_step + self.ee_weight * distance[:, steps]
         return per_step.sum(dim=1)
 
-
-def _goal_images(images: torch.Tensor, goal: Goal) -> torch.Tensor:
-    """Goal images as float ``[V, 3, H, W]`` on the predictions' device, checked against them."""
-    if images.ndim != 6 or images.shape[3] != 3:
-        raise ValueError(f"predicted images must be [B, T, V, 3, H, W], got {tuple(images.shape)}")
-    V, _, H, W = images.shape[2:]
-    if tuple(goal.images.shape) != (V, H, W, 3):
-        raise ValueError(
-            f"goal images have shape {tuple(goal.images.shape)} but predicted images {tuple(images.shape)} "
-            f"need goal images [V, H, W, 3] = {[V, H, W, 3]}"
-        )
-    return to_model(goal.images, images.dtype).to(images.device)
 
 
 def _exclusion_mask(mask: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import functools
 import json
+import os
 from pathlib import Path
+from typing import Any, Callable
 
 import typer
 from rich.console import Console
@@ -15,9 +18,35 @@ from rac_core.plugins import get_host
 app = typer.Typer(help="rac: robot-aware visual control.", no_args_is_help=True, add_completion=False)
 config_app = typer.Typer(help="Validate configs and print their schema.", no_args_is_help=True)
 app.add_typer(config_app, name="config")
+dataset_app = typer.Typer(help="Inspect collected datasets.", no_args_is_help=True)
+app.add_typer(dataset_app, name="dataset")
 
 console = Console()
 errors = Console(stderr=True)
+
+
+def user_errors(command: Callable[..., Any]) -> Callable[..., Any]:
+    """Show bad input (unknown kind, invalid config or file) as one red message and exit 1.
+
+    ``RAC_DEBUG=1`` re-raises with the traceback.
+    """
+
+    @functools.wraps(command)
+    def run(*args: Any, **kwargs: Any) -> Any:
+        from pydantic import ValidationError
+
+        from rac_core.build import BuildError
+        from rac_core.registry import UnknownKindError
+
+        try:
+            return command(*args, **kwargs)
+        except (ConfigError, UnknownKindError, BuildError, ValidationError, ValueError, FileNotFoundError) as exc:
+            if os.environ.get("RAC_DEBUG"):
+                raise
+            errors.print(f"[red]error: {exc}[/red]", highlight=False)
+            raise typer.Exit(1) from None
+
+    return run
 
 
 @app.command("plugins")
@@ -94,6 +123,72 @@ def calibrate_command(
         f"max {result.residuals_px.max():.2f} px; camera centre ({centre}) m",
         highlight=False,
     )
+
+
+def _shard(value: str) -> tuple[int, int]:
+    try:
+        i, n = (int(x) for x in value.split("/"))
+    except ValueError:
+        raise typer.BadParameter(f"expected i/N, e.g. 0/4, got {value!r}") from None
+    if not 0 <= i < n:
+        raise typer.BadParameter(f"need 0 <= i < N, got {value!r}")
+    return i, n
+
+
+@app.command("collect")
+@user_errors
+def collect_command(
+    robot: str = typer.Option("so101", help="Robot kind (see `rac plugins`)."),
+    episodes: int = typer.Option(..., min=1, help="Number of episodes."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder of HDF5 shards."),
+    length: int = typer.Option(30, min=2, help="Frames per episode."),
+    xy_sigma: float = typer.Option(0.035, help="Std of (dx, dy) per action, metres."),
+    correlation: float = typer.Option(0.0, min=0.0, max=0.99, help="AR(1) coefficient of the actions (0: independent)."),
+    scene: Path | None = typer.Option(None, help="YAML scene config (objects, cameras)."),
+    variant: Path | None = typer.Option(None, help="YAML robot variant (colour, link_scale)."),
+    depth: bool = typer.Option(False, help="Also record depth images."),
+    workers: int = typer.Option(2, min=1, help="Worker processes."),
+    per_shard: int = typer.Option(50, min=1, help="Episodes per shard."),
+    shard: str = typer.Option("0/1", help="Take shards i, i+N, ... of the collection (split across machines)."),
+    seed: int = typer.Option(0, help="Collection seed."),
+) -> None:
+    """Collect random-policy episodes in the MuJoCo tabletop (resumable)."""
+    import yaml
+
+    from rac_core.data import collect
+    from rac_core.sim.collection import RandomEpisodes, RandomPolicyConfig
+    from rac_core.sim.robots import simulated_robot
+    from rac_core.sim.scene import SceneConfig
+
+    scene_config = SceneConfig.model_validate(yaml.safe_load(scene.read_text()) if scene else {})
+    variant_fields = yaml.safe_load(variant.read_text()) if variant else None
+    spec, robot_variant = simulated_robot(robot, variant_fields)
+    policy = RandomPolicyConfig(length=length, xy_sigma=xy_sigma, correlation=correlation)
+    maker = RandomEpisodes(spec, scene_config, policy, robot_variant, depth)
+    result = collect(maker, episodes, out, episodes_per_shard=per_shard, workers=workers, shard=_shard(shard), seed=seed)
+    console.print(
+        f"{out}: wrote {len(result.written)} shard(s), skipped {len(result.skipped)} finished; "
+        f"{result.episodes} episodes, {result.frames} frames in {result.seconds:.1f} s",
+        highlight=False,
+    )
+
+
+@dataset_app.command("info")
+def dataset_info_command(
+    directory: Path = typer.Argument(..., help="Folder of HDF5 shards (or one shard)."),
+    verify: bool = typer.Option(False, "--verify", help="Read every byte through the checksums."),
+) -> None:
+    """Summarise a dataset: episodes, frames, robots, image size, views, corrupt shards."""
+    from rac_core.data import dataset_info
+
+    try:
+        info = dataset_info(directory, verify=verify)
+    except (FileNotFoundError, ValueError) as exc:
+        errors.print(f"[red]{exc}[/red]", highlight=False)
+        raise typer.Exit(1) from None
+    console.print(info.to_table())
+    if info.corrupt:
+        raise typer.Exit(1)
 
 
 def main() -> None:  # pragma: no cover - console entry point

@@ -101,6 +101,7 @@ class RobotSpec:
             when the gripper points straight down with yaw 0; IK targets are this rotation followed
             by a rotation of ``yaw`` about world z.
         push_height: end-effector z (world) used for pushing at a fixed height.
+        yaw_limits: range of commanded yaw (radians); targets are clipped into it.
     """
 
     name: str
@@ -116,6 +117,7 @@ class RobotSpec:
     base_yaw: float = 0.0
     ee_down_rpy: tuple[float, float, float] = (3.141592653589793, 0.0, 0.0)
     push_height: float = 0.02
+    yaw_limits: tuple[float, float] = (-1.5707963267948966, 1.5707963267948966)
     description: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:

@@ -14,5 +14,6 @@ point), so a passing suite means the plugin works when users ``pip install`` it.
 from rac_core.testing.contract import ComponentContract
 from rac_core.testing.costs import CostContract
 from rac_core.testing.planners import PlannerContract
+from rac_core.testing.robots import RobotContract
 
-__all__ = ["ComponentContract", "CostContract", "PlannerContract"]
+__all__ = ["ComponentContract", "CostContract", "PlannerContract", "RobotContract"]

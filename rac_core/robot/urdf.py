@@ -1,0 +1,186 @@
+"""URDF text for a robot: package URIs resolved, mesh files checked, variant link scaling applied.
+
+Two flavours of the same robot:
+
+* :func:`load_urdf` — the full URDF (visual and collision elements kept) for kinematics libraries,
+  which ignore geometry but need every link and joint.
+* :func:`mujoco_urdf` — the URDF MuJoCo compiles: ``<visual>`` elements (DAE meshes MuJoCo cannot
+  read) are dropped, so the STL/primitive collision geometry is what MuJoCo renders and what the
+  robot masks show, and a ``<mujoco>`` compiler block keeps every link a separate body with absolute
+  mesh paths.
+
+Link lengthening (:attr:`RobotVariant.link_scale`), factor ``k`` for link ``L``:
+
+* kinematics: the origin offset of every joint whose parent is ``L`` is multiplied by ``k``;
+* geometry: let ``d`` be the unit direction of ``L``'s longest child-joint offset (in ``L``'s frame).
+  Every visual/collision element of ``L`` is stretched by ``k`` along ``d`` about ``L``'s origin: its
+  origin ``p`` moves to ``p + (k - 1)(p . d) d`` and its shape is scaled by ``k`` along the axis of its
+  own frame closest to ``d`` (mesh ``scale``, box ``size``, cylinder ``length`` if that axis is the
+  cylinder axis; spheres only move). The inertial origin moves the same way.
+
+Limits: the stretch is exact when ``d`` is parallel to an axis of the element's frame (the UR5 forearm;
+the SO-101 lower arm is 2 degrees off); otherwise the shape is stretched along the closest axis. The whole link
+is stretched, so parts at its ends (motor housings) lengthen too, and a link without a child-joint
+offset cannot be lengthened.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+from rac_core.robot.spec import RobotSpec, example_robot_data_dir
+from rac_core.robot.variants import RobotVariant
+
+__all__ = ["load_urdf", "mujoco_urdf", "urdf_link_names"]
+
+_ERD_PACKAGE = "package://example-robot-data/robots/"
+
+# Keeps fixed-joint links as bodies (masks and kinematics address every URDF link) and lets the
+# absolute mesh paths written by this module through unchanged.
+_MUJOCO_COMPILER = {"strippath": "false", "fusestatic": "false", "discardvisual": "false", "balanceinertia": "true"}
+
+
+def load_urdf(spec: RobotSpec, variant: RobotVariant | None = None) -> str:
+    """URDF text of ``spec`` for kinematics, with mesh paths absolute and ``variant`` scaling applied.
+
+    Raises:
+        FileNotFoundError: the URDF or one of its mesh files does not exist (the message names it).
+        ValueError: the URDF is not valid XML, or ``variant`` names links the URDF does not have
+            (the message lists the valid links), or lengthens a link without a child-joint offset.
+    """
+    return ET.tostring(_parse(spec, variant), encoding="unicode")
+
+
+def mujoco_urdf(spec: RobotSpec, variant: RobotVariant | None = None) -> str:
+    """URDF text of ``spec`` ready for ``mujoco.MjSpec.from_string``: visuals dropped, collision
+    geometry kept as the rendered geometry, ``variant`` scaling applied, MuJoCo compiler block added.
+
+    Raises:
+        Same as :func:`load_urdf`.
+    """
+    root = _parse(spec, variant)
+    for link in root.iter("link"):
+        for visual in link.findall("visual"):
+            link.remove(visual)
+    for old in root.findall("mujoco"):
+        root.remove(old)
+    ET.SubElement(ET.SubElement(root, "mujoco"), "compiler", _MUJOCO_COMPILER)
+    return ET.tostring(root, encoding="unicode")
+
+
+def urdf_link_names(spec: RobotSpec) -> tuple[str, ...]:
+    """Names of all links of the URDF of ``spec``, in file order."""
+    return tuple(link.get("name", "") for link in _read(spec).iter("link"))
+
+
+def _read(spec: RobotSpec) -> ET.Element:
+    path = spec.resolve_urdf()
+    try:
+        return ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ValueError(f"robot {spec.name!r}: URDF {path} is not valid XML: {exc}") from exc
+
+
+def _parse(spec: RobotSpec, variant: RobotVariant | None) -> ET.Element:
+    root = _read(spec)
+    path = Path(spec.urdf)
+    for mesh in root.iter("mesh"):
+        resolved = _resolve_uri(mesh.get("filename", ""), path)
+        if not resolved.is_file():
+            raise FileNotFoundError(f"robot {spec.name!r}: mesh {resolved} referenced by URDF {path} not found")
+        mesh.set("filename", str(resolved))
+    if variant is not None:
+        _check_variant_links(root, spec, variant)
+        for link, factor in variant.link_scale.items():
+            _lengthen_link(root, link, factor)
+    return root
+
+
+def _resolve_uri(uri: str, urdf_path: Path) -> Path:
+    if uri.startswith(_ERD_PACKAGE):
+        return example_robot_data_dir() / uri[len(_ERD_PACKAGE) :]
+    if uri.startswith("package://"):
+        raise FileNotFoundError(
+            f"URDF {urdf_path}: cannot resolve mesh {uri!r}; only {_ERD_PACKAGE} URIs and file paths are supported"
+        )
+    local = Path(uri.removeprefix("file://"))
+    return local if local.is_absolute() else urdf_path.parent / local
+
+
+def _check_variant_links(root: ET.Element, spec: RobotSpec, variant: RobotVariant) -> None:
+    valid = [link.get("name", "") for link in root.iter("link")]
+    unknown = sorted((set(variant.link_scale) | set(variant.link_colours)) - set(valid))
+    if unknown:
+        raise ValueError(
+            f"variant {variant.name!r} names links {unknown} that robot {spec.name!r} does not have; "
+            f"valid links: {valid}"
+        )
+
+
+def _floats(text: str | None, default: tuple[float, ...]) -> np.ndarray:
+    return np.array([float(v) for v in text.split()] if text else default, dtype=np.float64)
+
+
+def _format(values: np.ndarray) -> str:
+    return " ".join(f"{v:.12g}" for v in values)
+
+
+def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
+    """URDF fixed-axis roll-pitch-yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    (cr, cp, cy), (sr, sp, sy) = np.cos(rpy), np.sin(rpy)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def _parent_link(joint: ET.Element) -> str | None:
+    parent = joint.find("parent")
+    return None if parent is None else parent.get("link")
+
+
+def _lengthen_link(root: ET.Element, link_name: str, factor: float) -> None:
+    children = [j for j in root.iter("joint") if _parent_link(j) == link_name]
+    origins = [j.find("origin") for j in children]
+    offsets = [_floats(o.get("xyz") if o is not None else None, (0.0, 0.0, 0.0)) for o in origins]
+    lengths = [float(np.linalg.norm(o)) for o in offsets]
+    if not lengths or max(lengths) < 1e-9:
+        raise ValueError(f"link {link_name!r} has no child joint offset to lengthen")
+    direction = offsets[int(np.argmax(lengths))] / max(lengths)
+    for origin, offset in zip(origins, offsets):
+        if origin is not None:
+            origin.set("xyz", _format(offset * factor))
+
+    link = next(link for link in root.iter("link") if link.get("name") == link_name)
+    for element in [*link.findall("visual"), *link.findall("collision"), *link.findall("inertial")]:
+        origin = element.find("origin")
+        if origin is None:
+            origin = ET.SubElement(element, "origin")
+        position = _floats(origin.get("xyz"), (0.0, 0.0, 0.0))
+        rpy = _floats(origin.get("rpy"), (0.0, 0.0, 0.0))
+        origin.set("xyz", _format(position + (factor - 1.0) * float(position @ direction) * direction))
+        geometry = element.find("geometry")
+        if geometry is not None:
+            axis = int(np.argmax(np.abs(_rpy_matrix(rpy).T @ direction)))
+            _stretch_shape(geometry, axis, factor)
+
+
+def _stretch_shape(geometry: ET.Element, axis: int, factor: float) -> None:
+    """Scale a URDF shape by ``factor`` along ``axis`` of its own frame, where the shape allows it."""
+    mesh, box, cylinder = geometry.find("mesh"), geometry.find("box"), geometry.find("cylinder")
+    if mesh is not None:
+        scale = _floats(mesh.get("scale"), (1.0, 1.0, 1.0))
+        scale[axis] *= factor
+        mesh.set("scale", _format(scale))
+    elif box is not None:
+        size = _floats(box.get("size"), (0.0, 0.0, 0.0))
+        size[axis] *= factor
+        box.set("size", _format(size))
+    elif cylinder is not None and axis == 2:
+        cylinder.set("length", f"{float(cylinder.get('length', '0')) * factor:.12g}")

@@ -1,0 +1,131 @@
+"""Random-policy episodes for world-model training data (RoboNet style).
+
+:class:`RandomEpisodes` is the picklable ``make_episode(seed) -> Episode`` that
+:func:`rac_core.data.collect.collect` runs in its worker processes: each worker builds its own
+environment on first use (MuJoCo rendering contexts do not cross processes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from rac_core.data.schema import Episode
+from rac_core.robot.spec import RobotSpec
+from rac_core.robot.variants import RobotVariant
+from rac_core.sim.env import EnvObservation, TabletopEnv
+from rac_core.sim.scene import SceneConfig
+
+__all__ = ["RandomPolicyConfig", "RandomEpisodes"]
+
+
+class RandomPolicyConfig(BaseModel):
+    """Gaussian end-effector displacements at the push height.
+
+    Attributes:
+        length: frames per episode (actions = length - 1).
+        xy_sigma: standard deviation of (dx, dy) per action, metres (RoboNet: 3.5 cm).
+        correlation: 0 gives independent actions; closer to 1 gives smoother, temporally correlated
+            motion (AR(1) with this coefficient, same marginal sigma).
+        object_spread: objects are placed uniformly within this distance of the workspace centre.
+        start_spread: the gripper starts uniformly within this distance of the workspace centre.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    length: int = Field(30, ge=2)
+    xy_sigma: float = Field(0.035, gt=0)
+    correlation: float = Field(0.0, ge=0, lt=1)
+    object_spread: float = Field(0.06, ge=0)
+    start_spread: float = Field(0.08, ge=0)
+
+
+@dataclass
+class RandomEpisodes:
+    """``make_episode(seed)`` for one robot in the tabletop scene.
+
+    Attributes:
+        robot: the robot spec.
+        scene: the scene config.
+        policy: the random policy.
+        variant: robot variant (name stored in the episode).
+        depth: record depth images too.
+    """
+
+    robot: RobotSpec
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    policy: RandomPolicyConfig = field(default_factory=RandomPolicyConfig)
+    variant: RobotVariant | None = None
+    depth: bool = False
+    _env: TabletopEnv | None = field(default=None, init=False, repr=False, compare=False)
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_env"] = None  # rebuilt in each worker
+        return state
+
+    @property
+    def env(self) -> TabletopEnv:
+        if self._env is None:
+            self._env = TabletopEnv(self.robot, self.scene, self.variant, depth=self.depth)
+        return self._env
+
+    def __call__(self, seed: int) -> Episode:
+        env, p = self.env, self.policy
+        rng = np.random.default_rng(seed)
+        observations = [self._reset(env, rng)]
+        actions = np.zeros((p.length - 1, 5), dtype=np.float32)
+        noise = np.zeros(2)
+        scale = np.sqrt(1.0 - p.correlation**2)
+        for t in range(p.length - 1):
+            noise = p.correlation * noise + scale * rng.normal(0.0, p.xy_sigma, size=2)
+            obs = env.step(noise)
+            actions[t, :2] = noise
+            actions[t, 4] = env.gripper
+            observations.append(obs)
+        return self._episode(env, observations, actions, seed)
+
+    def _reset(self, env: TabletopEnv, rng: np.random.Generator) -> EnvObservation:
+        p = self.policy
+        n = len(env.scene.object_qpos)
+        objects = np.zeros((n, 3))
+        for i in range(n):  # rejection-sample non-overlapping placements
+            for _ in range(100):
+                xy = _disc(rng, p.object_spread)
+                clear = all(
+                    np.linalg.norm(xy - objects[j, :2]) > env.scene.config.objects[i].radius + env.scene.config.objects[j].radius + 0.01
+                    for j in range(i)
+                )
+                if clear:
+                    break
+            objects[i] = [*xy, rng.uniform(-np.pi, np.pi)]
+        start = np.array([*_disc(rng, p.start_spread), self.robot.push_height, 0.0])
+        return env.reset(object_poses=objects, joints=env.joints_for(start), gripper=1.0)
+
+    def _episode(self, env: TabletopEnv, obs: list[EnvObservation], actions: np.ndarray, seed: int) -> Episode:
+        return Episode(
+            images=np.stack([o.images for o in obs]),
+            masks=np.stack([o.masks for o in obs]),
+            depth=np.stack([o.depth for o in obs]) if self.depth else None,
+            ee_pose=np.stack([o.ee_pose for o in obs]).astype(np.float32),
+            ee_state=np.stack([o.ee_state for o in obs]).astype(np.float32),
+            joints=np.stack([o.joints for o in obs]).astype(np.float32),
+            gripper=np.array([o.gripper for o in obs], dtype=np.float32),
+            actions=actions,
+            object_poses=np.stack([o.object_poses for o in obs]).astype(np.float32),
+            robot=self.robot.name,
+            variant=self.variant.name if self.variant else "default",
+            seed=int(seed),
+            camera_names=tuple(c.name for c in env.cameras),
+            intrinsics=np.stack([c.K for c in env.cameras]),
+            extrinsics=np.stack([c.world_to_camera for c in env.cameras]),
+            task="random",
+        )
+
+
+def _disc(rng: np.random.Generator, radius: float) -> np.ndarray:
+    r = radius * np.sqrt(rng.uniform())
+    a = rng.uniform(0.0, 2.0 * np.pi)
+    return np.array([r * np.cos(a), r * np.sin(a)])

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rac_core.robot.meshes import render_mesh
 from rac_core.robot.spec import RobotSpec, example_robot_data_dir
 from rac_core.robot.variants import RobotVariant
 
@@ -65,6 +66,8 @@ def mujoco_urdf(spec: RobotSpec, variant: RobotVariant | None = None) -> str:
     for link in root.iter("link"):
         for visual in link.findall("visual"):
             link.remove(visual)
+    for mesh in root.iter("mesh"):  # dense scans render slowly and look the same at 64 x 48
+        mesh.set("filename", str(render_mesh(Path(mesh.get("filename", "")))))
     for old in root.findall("mujoco"):
         root.remove(old)
     ET.SubElement(ET.SubElement(root, "mujoco"), "compiler", _MUJOCO_COMPILER)

@@ -10,7 +10,7 @@ STAMP := $(VENV)/.rac-installed
 
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test plugins-test clean
+.PHONY: setup demo test plugins-test dist clean
 
 setup: $(STAMP)
 
@@ -30,5 +30,9 @@ test: setup
 plugins-test: setup
 	@for p in $(PLUGINS); do echo "== $$p"; $(BIN)/python -m pytest -q $$p || exit 1; done
 
+# Wheels of rac-core and every plugin: `pip install --find-links dist rac-robot-franka` pulls in rac-core.
+dist: setup
+	$(BIN)/python -m pip wheel -q --no-deps --no-build-isolation -w dist . $(PLUGINS)
+
 clean:
-	rm -rf $(VENV) .pytest_cache
+	rm -rf $(VENV) .pytest_cache dist

@@ -1,0 +1,87 @@
+"""rac_core.build with the installed plugins: a ready controller, and clear errors at build time."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+import rac_core
+from rac_core.build import BuildError
+from rac_core.config import ConfigError
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG = REPO / "configs" / "push_franka.yaml"
+
+
+def small(**overrides) -> dict:
+    data = yaml.safe_load(CONFIG.read_text())
+    data["planner"] = {"kind": "cem", "samples": 20, "elites": 4, "iterations": 2, "horizon": 2}
+    data.update(overrides)
+    return data
+
+
+def test_build_from_yaml_dict_and_config_object() -> None:
+    from_file = rac_core.build(CONFIG)
+    assert isinstance(from_file, rac_core.Controller)
+    assert from_file.robot.name == "franka" and from_file.planner.horizon == 5
+    config = rac_core.load_config(small())
+    assert rac_core.build(config).planner.horizon == 2
+    assert rac_core.build(small()).bounds.dim == 2
+
+
+def test_controller_plans_a_push_step_in_the_simulator() -> None:
+    from rac_core.sim.env import TabletopEnv
+    from rac_core.sim.tasks import PushTask
+
+    controller = rac_core.build(small())
+    env = TabletopEnv(controller.robot.spec)
+    task = PushTask()
+    instance = task.sample(0, controller.robot.spec.push_height)
+    observation = task.reset(env, instance)
+    step = controller.plan(observation.to_observation(), task.goal(env, instance))
+    assert step.plan.shape == (2, 2) and step.evaluations == 40
+    assert bool((step.action.abs() <= 0.03 + 1e-6).all())
+    env.step(step.action.numpy())
+    env.close()
+
+
+def test_world_model_action_dim_must_match_the_action_space() -> None:
+    with pytest.raises(BuildError, match="takes 5-D actions but the action space has 2 dimensions"):
+        rac_core.build(small(world_model={"kind": "static", "action_dim": 5}))
+
+
+def test_camera_size_must_match_the_world_model() -> None:
+    from rac_core.registry import BuildContext, ComponentConfig, Registration
+    from rac_core.plugins import PluginHost
+    from rac_core.world_models.static import StaticWorldModel
+
+    class FixedSize(ComponentConfig):
+        kind: str = "fixed_size"
+
+    registry = PluginHost().load().registry
+    registry.add(Registration("world_model", "fixed_size", FixedSize, lambda c, ctx: StaticWorldModel(2, (128, 96)), "x", "tests"))
+    with pytest.raises(BuildError, match="predicts 128x96 images but the cameras are 64x48"):
+        rac_core.build(small(world_model={"kind": "fixed_size"}), registry=registry)
+
+
+def test_factory_failure_names_component_kind_and_plugin() -> None:
+    with pytest.raises(BuildError, match=r"building robot 'franka' \(plugin 'franka'\) failed: .*no_such_link"):
+        rac_core.build(small(robot={"kind": "franka", "variant": {"link_scale": {"no_such_link": 1.2}}}))
+
+
+def test_invalid_planner_values_fail_validation() -> None:
+    with pytest.raises(ConfigError, match="planner"):
+        rac_core.build(small(planner={"kind": "cem", "samples": 5, "elites": 10}))
+
+
+def test_goal_image_of_the_wrong_size_is_rejected() -> None:
+    controller = rac_core.build(small())
+    state = controller.robot.state_from_joints(controller.robot.kinematics.home.float(), torch.tensor(1.0))
+    observation = rac_core.Observation(images=torch.zeros(1, 48, 64, 3, dtype=torch.uint8), robot_state=state)
+    goal = rac_core.Goal(images=torch.from_numpy(np.zeros((1, 96, 128, 3), dtype=np.uint8)))
+    with pytest.raises(ValueError, match=r"goal images have shape \(1, 96, 128, 3\), expected"):
+        controller.plan(observation, goal)

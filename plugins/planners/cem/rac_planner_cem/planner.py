@@ -5,14 +5,14 @@ from __future__ import annotations
 import torch
 
 from rac_core.protocols import ActionBounds, Objective
-from rac_core.registry import BuildContext
+from rac_core.planning import SeededPlanner, evaluate, shift_plan
 from rac_planner_cem.config import CemConfig
 from rac_planner_cem.noise import coloured_noise
 
 __all__ = ["CemPlanner"]
 
 
-class CemPlanner:
+class CemPlanner(SeededPlanner):
     """Iteratively refits a diagonal Gaussian over ``[T, A]`` sequences to the lowest-cost samples.
 
     Each iteration draws ``config.population(i)`` sequences ``mean + std * noise`` clipped to the
@@ -26,22 +26,11 @@ class CemPlanner:
         seed: seed of the planner's own generator; :meth:`reset` restores it.
     """
 
-    def __init__(self, config: CemConfig, device: torch.device | str = "cpu", seed: int = 0) -> None:
-        self.config = config
-        self.horizon = config.horizon
-        self.device = torch.device(device)
-        self.seed = seed
-        self._generator = torch.Generator(device=self.device)
-        self.reset()
-
-    @classmethod
-    def from_config(cls, config: CemConfig, context: BuildContext) -> "CemPlanner":
-        return cls(config, device=context.device, seed=context.seed)
+    config: CemConfig
 
     def reset(self) -> None:
         """Forget the warm start and reseed, so every episode plans as a freshly built planner would."""
-        self._generator.manual_seed(self.seed)
-        self._mean: torch.Tensor | None = None  # [T, A] final mean of the previous step
+        super().reset()
         self._carry: torch.Tensor | None = None  # [K, T, A] elites carried into the next step
 
     def plan(self, objective: Objective, bounds: ActionBounds) -> torch.Tensor:
@@ -52,8 +41,8 @@ class CemPlanner:
         mean = prior.clone()
         carried = None
         if cfg.warm_start and self._mean is not None and self._mean.shape == prior.shape:
-            mean = _shift(self._mean)
-            carried = None if self._carry is None else _shift(self._carry)
+            mean = shift_plan(self._mean)
+            carried = None if self._carry is None else shift_plan(self._carry)
         std = (cfg.init_std * (high - low)).expand(self.horizon, -1)
         keep = round(cfg.carry_over * cfg.elites)
         best, best_cost = None, float("inf")
@@ -76,7 +65,7 @@ class CemPlanner:
                 if best is not None:
                     candidates.append(best.unsqueeze(0))
             population = torch.cat(candidates)
-            costs = _evaluate(objective, population)
+            costs = evaluate(objective, population)
             order = torch.topk(costs, cfg.elites, largest=False).indices
             elites = population[order]
             mean, std = elites.mean(dim=0), elites.std(dim=0, correction=0)
@@ -85,19 +74,3 @@ class CemPlanner:
             carried = elites[:keep] if keep else None
         self._mean, self._carry = mean, carried
         return best if cfg.keep_best and best is not None else mean.clone()
-
-
-def _shift(sequences: torch.Tensor) -> torch.Tensor:
-    """``[..., T, A]`` one step on: drop the executed first step and repeat the last one."""
-    return torch.cat([sequences[..., 1:, :], sequences[..., -1:, :]], dim=-2)
-
-
-def _evaluate(objective: Objective, actions: torch.Tensor) -> torch.Tensor:
-    """``objective(actions)`` checked to be ``[B]``; NaN costs rank last."""
-    costs = objective(actions)
-    if not isinstance(costs, torch.Tensor) or tuple(costs.shape) != (actions.shape[0],):
-        shape = tuple(costs.shape) if isinstance(costs, torch.Tensor) else type(costs).__name__
-        raise ValueError(
-            f"objective must return costs [B] = [{actions.shape[0]}] for actions {tuple(actions.shape)}, got {shape}"
-        )
-    return torch.nan_to_num(costs.detach().to(actions.device), nan=float("inf"))

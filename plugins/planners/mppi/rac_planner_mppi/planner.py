@@ -5,13 +5,13 @@ from __future__ import annotations
 import torch
 
 from rac_core.protocols import ActionBounds, Objective
-from rac_core.registry import BuildContext
+from rac_core.planning import SeededPlanner, evaluate, shift_plan
 from rac_planner_mppi.config import MppiConfig
 
 __all__ = ["MppiPlanner"]
 
 
-class MppiPlanner:
+class MppiPlanner(SeededPlanner):
     """Each iteration perturbs the mean ``[T, A]`` with Gaussian noise, clips to the bounds, scores
     the ``samples`` sequences in one batch and moves the mean to their softmax(-cost / lambda)
     weighted average. The plan is the final mean; warm starting carries it into the next step.
@@ -22,22 +22,7 @@ class MppiPlanner:
         seed: seed of the planner's own generator; :meth:`reset` restores it.
     """
 
-    def __init__(self, config: MppiConfig, device: torch.device | str = "cpu", seed: int = 0) -> None:
-        self.config = config
-        self.horizon = config.horizon
-        self.device = torch.device(device)
-        self.seed = seed
-        self._generator = torch.Generator(device=self.device)
-        self.reset()
-
-    @classmethod
-    def from_config(cls, config: MppiConfig, context: BuildContext) -> "MppiPlanner":
-        return cls(config, device=context.device, seed=context.seed)
-
-    def reset(self) -> None:
-        """Forget the warm start and reseed, so every episode plans as a freshly built planner would."""
-        self._generator.manual_seed(self.seed)
-        self._mean: torch.Tensor | None = None  # [T, A] final mean of the previous step
+    config: MppiConfig
 
     def plan(self, objective: Objective, bounds: ActionBounds) -> torch.Tensor:
         """Action sequence ``[T, A]`` within ``bounds`` for ``objective(actions [B, T, A]) -> [B]``."""
@@ -46,11 +31,11 @@ class MppiPlanner:
         prior = ((low + high) / 2).expand(self.horizon, -1)
         mean = prior.clone()
         if cfg.warm_start and self._mean is not None and self._mean.shape == prior.shape:
-            mean = torch.cat([self._mean[1:], self._mean[-1:]])
+            mean = shift_plan(self._mean)
         sigma = self._sigma(bounds.dim, low.dtype) * (high - low)
         for _ in range(cfg.iterations):
             candidates = torch.clamp(mean + sigma * self._noise(bounds.dim, low.dtype), low, high)
-            costs = _evaluate(objective, candidates)
+            costs = evaluate(objective, candidates)
             lowest = costs.min()
             spread = (costs[costs < torch.inf].max() - lowest).clamp_min(torch.finfo(costs.dtype).tiny)
             weights = torch.softmax(-(costs - lowest) / (spread * cfg.temperature), dim=0)
@@ -80,18 +65,3 @@ class MppiPlanner:
             return white
         # A mean of `window` independent unit normals has variance 1 / window; sqrt(window) undoes it.
         return white.unfold(1, window, 1).mean(dim=-1) * window**0.5
-
-
-def _evaluate(objective: Objective, actions: torch.Tensor) -> torch.Tensor:
-    """``objective(actions)`` checked to be ``[B]``; non-finite costs become +inf (zero weight)."""
-    costs = objective(actions)
-    if not isinstance(costs, torch.Tensor) or tuple(costs.shape) != (actions.shape[0],):
-        shape = tuple(costs.shape) if isinstance(costs, torch.Tensor) else type(costs).__name__
-        raise ValueError(
-            f"objective must return costs [B] = [{actions.shape[0]}] for actions {tuple(actions.shape)}, got {shape}"
-        )
-    costs = costs.detach().to(actions.device)
-    finite = torch.isfinite(costs)
-    if not bool(finite.any()):
-        raise ValueError("objective returned no finite cost for any of the sampled action sequences")
-    return torch.where(finite, costs, torch.inf)

@@ -1,29 +1,41 @@
 """The tabletop environment: end-effector displacement actions executed by IK and joint position control.
 
-One step: the action moves the end-effector target (clipped to the workspace), IK gives joint
-targets warm-started from the current joints, the position actuators track them, with the target
-interpolated in joint space over the step so motions are smooth. Everything is deterministic.
+One step: the action moves the end-effector target (clipped to the workspace and yaw limits), IK
+(:class:`rac_core.sim.ik.ArmIK`, warm-started at the current joints) turns it into joint targets,
+and the position actuators follow a smooth joint reference to them for ``action_seconds``
+(:class:`rac_core.sim.motion.JointMotion`); a gripper command takes effect at the start of the step.
+Then every camera is rendered (:class:`rac_core.sim.render.SceneRenderer`).
+
+:meth:`TabletopEnv.simulate` runs B candidate joint-target sequences from one saved state with the
+same commands, on a thread pool, and renders their outcomes: the simulator as a ground-truth
+dynamics model for planning. Everything is deterministic.
 """
 
 from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from typing import Literal
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from mujoco import batch as mj_batch  # noqa: E402
 
 from rac_core.protocols import Observation, RobotState  # noqa: E402
 from rac_core.robot.arm import ArmRobot  # noqa: E402
-from rac_core.robot.ik import solve_ik  # noqa: E402
 from rac_core.robot.spec import RobotSpec  # noqa: E402
 from rac_core.robot.variants import RobotVariant  # noqa: E402
-from rac_core.sim.scene import ROBOT_GROUP, Scene, SceneConfig, build_scene  # noqa: E402
+from rac_core.sim.ik import ArmIK, clip_target  # noqa: E402
+from rac_core.sim.motion import JointMotion  # noqa: E402
+from rac_core.sim.render import SceneRenderer  # noqa: E402
+from rac_core.sim.scene import Scene, SceneConfig, build_scene  # noqa: E402
 
-__all__ = ["EnvObservation", "SimState", "TabletopEnv"]
+__all__ = ["EnvObservation", "SimState", "Simulation", "TabletopEnv"]
+
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # everything mj_step reads: positions, velocities, controls, warm start
 
 
 @dataclass
@@ -32,7 +44,7 @@ class EnvObservation:
 
     Attributes:
         images: [V, H, W, 3] uint8 RGB.
-        masks: [V, H, W] bool visible robot pixels (MuJoCo segmentation of the full scene).
+        masks: [V, H, W] bool visible robot pixels.
         depth: [V, H, W] float32 camera z in metres, or None when depth is off.
         ee_pose: [4] end-effector (x, y, z, yaw), world frame.
         ee_state: [5] normalised state (xyz in [0, 1] by the workspace, yaw, gripper).
@@ -63,10 +75,32 @@ class EnvObservation:
 
 @dataclass(frozen=True)
 class SimState:
-    """A full simulator state to restore later (physics plus the gripper command)."""
+    """A full simulator state to restore later.
+
+    Attributes:
+        physics: MuJoCo's ``mjSTATE_INTEGRATION`` vector: time, positions, velocities, actuator
+            commands and the solver's warm start, everything the next physics step reads.
+        gripper: the gripper command in [0, 1].
+    """
 
     physics: np.ndarray
     gripper: float
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """Outcomes of B candidate sequences of T actions (:meth:`TabletopEnv.simulate`).
+
+    Attributes:
+        images: [B, T, V, H, W, 3] uint8 after every action (``render="all"``), or [B, 1, V, H, W, 3]
+            after the last one (``render="last"``).
+        object_poses: [B, T, N, 7] object position + quaternion (w, x, y, z) after every action.
+        joints: [B, T, J] arm joints after every action.
+    """
+
+    images: np.ndarray
+    object_poses: np.ndarray
+    joints: np.ndarray
 
 
 class TabletopEnv:
@@ -78,6 +112,7 @@ class TabletopEnv:
         variant: appearance / morphology variant of the robot.
         action_seconds: simulated time per action.
         depth: also render depth images.
+        threads: worker threads of :meth:`simulate` (0: one per CPU).
     """
 
     def __init__(
@@ -88,7 +123,10 @@ class TabletopEnv:
         *,
         action_seconds: float = 0.2,
         depth: bool = False,
+        threads: int = 0,
     ) -> None:
+        if action_seconds <= 0:
+            raise ValueError(f"action_seconds must be positive, got {action_seconds}")
         self.spec = robot
         self.scene: Scene = build_scene(robot, scene, variant)
         self.model = self.scene.model
@@ -97,21 +135,18 @@ class TabletopEnv:
         self.cameras = self.scene.cameras
         self.substeps = max(1, round(action_seconds / self.model.opt.timestep))
         self.depth = depth
-        sizes = {(c.height, c.width) for c in self.cameras}
-        if len(sizes) != 1:
-            raise ValueError(f"all scene cameras must share one resolution, got (H, W) = {sorted(sizes)}")
-        ((self.height, self.width),) = sizes
-        self._renderer = mujoco.Renderer(self.model, self.height, self.width)
-        self._robot_geom = np.zeros(self.model.ngeom, dtype=bool)
-        self._robot_geom[self.scene.robot.geoms] = True
-        self._no_robot = mujoco.MjvOption()
-        self._no_robot.geomgroup[ROBOT_GROUP] = 0
-        self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        self.threads = threads
+        self.renderer = SceneRenderer(self.scene, self.scene.config.supersample)
+        self.height, self.width = self.renderer.height, self.renderer.width
+        self.ik = ArmIK(self.scene, self.arm.kinematics, self.arm.ik_iterations)
+        self.motion = JointMotion(self.scene, self.substeps)
+        self._render_data = mujoco.MjData(self.model)
+        self._low = np.asarray(robot.workspace.low)
+        self._span = np.asarray(robot.workspace.high) - self._low
         self.gripper = 0.0
-        self._q_gripper_target = self.arm.gripper_joints(torch.tensor(0.0)).numpy()
 
     def close(self) -> None:
-        self._renderer.close()
+        self.renderer.close()
 
     # ------------------------------------------------------------------ state
     def reset(
@@ -121,140 +156,247 @@ class TabletopEnv:
         gripper: float = 0.0,
         settle_seconds: float = 0.1,
     ) -> EnvObservation:
-        """Place objects ``[N, 3]`` (x, y, yaw) or ``[N, 7]``, set the arm joints ``[J]`` (default home)."""
-        mujoco.mj_resetData(self.model, self.data)
+        """Place objects ``[N, 3]`` (x, y, yaw) or ``[N, 7]``, set the arm joints ``[J]`` (default home)
+        and the gripper command, let everything settle for ``settle_seconds`` and observe.
+
+        Raises:
+            ValueError: object poses or joints of the wrong shape or not finite (nothing is changed).
+        """
+        rows = None if object_poses is None else self._pose_rows(object_poses)
         q = np.asarray(self.spec.home if joints is None else joints, dtype=np.float64)
+        if q.shape != (self.spec.dof,) or not np.isfinite(q).all():
+            raise ValueError(f"joints must be {self.spec.dof} finite values, got shape {list(q.shape)}: {q.tolist()}")
+        mujoco.mj_resetData(self.model, self.data)
         self.gripper = float(np.clip(gripper, 0.0, 1.0))
-        q_grip = self.arm.gripper_joints(torch.tensor(self.gripper, dtype=torch.float64)).numpy()
+        q_grip = self.motion.gripper_joints(self.gripper)
         self.scene.robot.set_positions(self.data, q, q_grip)
         self.scene.robot.set_targets(self.data, q, q_grip)
-        self._q_gripper_target = q_grip
-        if object_poses is not None:
-            self.set_object_poses(object_poses)
+        if rows is not None:
+            self._write_poses(rows, self.data)
         mujoco.mj_forward(self.model, self.data)
-        for _ in range(max(0, round(settle_seconds / self.model.opt.timestep))):
-            mujoco.mj_step(self.model, self.data)
+        settle = round(settle_seconds / self.model.opt.timestep)
+        if settle > 0:
+            mujoco.mj_step(self.model, self.data, nstep=settle)
         return self.observe()
 
-    def set_object_poses(self, poses: np.ndarray) -> None:
-        """Object poses ``[N, 3]`` (x, y, yaw on the table) or ``[N, 7]`` (position + quaternion wxyz)."""
+    def set_object_poses(self, poses: np.ndarray, data: mujoco.MjData | None = None) -> None:
+        """Object poses ``[N, 3]`` (x, y, yaw, resting on the table) or ``[N, 7]`` (position + quaternion
+        wxyz), at rest, written into ``data`` (default: the simulation's)."""
+        self._write_poses(self._pose_rows(poses), self.data if data is None else data)
+
+    def _pose_rows(self, poses: np.ndarray) -> np.ndarray:
+        """Checked object poses as [N, 7] rows (position + quaternion)."""
         poses = np.asarray(poses, dtype=np.float64)
         n = len(self.scene.object_qpos)
         if poses.ndim != 2 or poses.shape[0] != n or poses.shape[1] not in (3, 7):
-            raise ValueError(f"object poses must be [{n}, 3] (x, y, yaw) or [{n}, 7], got {poses.shape}")
+            raise ValueError(f"object poses must be [{n}, 3] (x, y, yaw) or [{n}, 7], got shape {list(poses.shape)}")
         if not np.isfinite(poses).all():
             raise ValueError(f"object poses must be finite, got {poses.tolist()}")
-        for i, (adr, dof, pose) in enumerate(zip(self.scene.object_qpos, self.scene.object_dof, poses)):
-            if pose.shape[0] == 3:
-                z = self.scene.config.objects[i].half_height
-                pose = np.array([pose[0], pose[1], z, np.cos(pose[2] / 2), 0.0, 0.0, np.sin(pose[2] / 2)])
-            self.data.qpos[adr : adr + 7] = pose
-            self.data.qvel[dof : dof + 6] = 0.0
+        if poses.shape[1] == 7:
+            return poses
+        z = np.array([obj.half_height for obj in self.scene.config.objects])
+        half, zero = poses[:, 2] / 2, np.zeros(n)
+        return np.stack([poses[:, 0], poses[:, 1], z, np.cos(half), zero, zero, np.sin(half)], axis=1)
+
+    def _write_poses(self, rows: np.ndarray, data: mujoco.MjData) -> None:
+        for adr, dof, row in zip(self.scene.object_qpos, self.scene.object_dof, rows):
+            data.qpos[adr : adr + 7] = row
+            data.qvel[dof : dof + 6] = 0.0
 
     def object_poses(self) -> np.ndarray:
         """[N, 7] object positions + quaternions (w, x, y, z)."""
-        return np.stack([self.data.qpos[adr : adr + 7].copy() for adr in self.scene.object_qpos])
+        return _object_poses(self.data.qpos, self.scene.object_qpos)
 
     def get_state(self) -> SimState:
-        size = mujoco.mj_stateSize(self.model, self._state_spec)
-        physics = np.empty(size)
-        mujoco.mj_getState(self.model, self.data, physics, self._state_spec)
+        """The full state (see :class:`SimState`)."""
+        physics = np.empty(mujoco.mj_stateSize(self.model, _STATE))
+        mujoco.mj_getState(self.model, self.data, physics, _STATE)
         return SimState(physics=physics, gripper=self.gripper)
 
     def set_state(self, state: SimState) -> None:
-        mujoco.mj_setState(self.model, self.data, state.physics, self._state_spec)
+        """Restore a state from :meth:`get_state`; the next step continues exactly as from the original."""
+        self._check_state(state)
+        mujoco.mj_setState(self.model, self.data, state.physics, _STATE)
         self.gripper = state.gripper
-        self._q_gripper_target = self.arm.gripper_joints(torch.tensor(self.gripper, dtype=torch.float64)).numpy()
         mujoco.mj_forward(self.model, self.data)
+
+    def _check_state(self, state: SimState) -> None:
+        size = mujoco.mj_stateSize(self.model, _STATE)
+        physics = np.asarray(getattr(state, "physics", None))
+        if not isinstance(state, SimState) or physics.shape != (size,):
+            raise ValueError(
+                f"state must be a SimState of this environment (physics shape ({size},)), "
+                f"got {type(state).__name__} with shape {list(physics.shape)}"
+            )
 
     # ------------------------------------------------------------------ acting
     def joints(self) -> np.ndarray:
+        """[J] current arm joint positions."""
         return self.data.qpos[self.scene.robot.arm_qpos].copy()
 
     def ee_pose(self) -> np.ndarray:
-        q = torch.from_numpy(self.joints())[None]
-        return self.arm.kinematics.ee_xyzyaw(q)[0].numpy()
+        """[4] current end-effector (x, y, z, yaw)."""
+        return self.ik.ee_pose(self.joints())
 
     def joints_for(self, ee_pose: np.ndarray) -> np.ndarray:
         """Joints ``[J]`` placing the gripper at ``ee_pose`` (x, y, z, yaw), solved from home via a point above
         it, so the arm comes down onto the table the way it would move there."""
-        kin = self.arm.kinematics
-        target = torch.as_tensor(np.asarray(ee_pose, dtype=np.float64))[None]
-        above = target.clone()
-        above[:, 2] = self.spec.workspace.high[2]
-        q = solve_ik(kin, above, kin.home.to(target)[None]).q
-        return solve_ik(kin, target, q).q[0].numpy()
+        target = np.asarray(ee_pose, dtype=np.float64)
+        if target.shape != (4,) or not np.isfinite(target).all():
+            raise ValueError(f"ee_pose must be 4 finite values (x, y, z, yaw), got {target.tolist()}")
+        above = target.copy()
+        above[2] = self.spec.workspace.high[2]
+        q, _ = self.ik.solve(above, np.asarray(self.spec.home, dtype=np.float64))
+        return self.ik.solve(target, q)[0]
 
     def ik_target(self, action: np.ndarray) -> tuple[np.ndarray, bool]:
         """Joint targets ``[J]`` for an action (and whether IK reached the clipped target)."""
-        action = np.asarray(action, dtype=np.float64)
-        if action.shape not in ((2,), (5,)) or not np.isfinite(action).all():
-            raise ValueError(f"an action is 2 (dx, dy) or 5 (dx, dy, dz, dyaw, gripper) finite values, got {action}")
-        q = torch.from_numpy(self.joints())[None]
-        ee = self.arm.kinematics.ee_xyzyaw(q)
-        target = self.arm.targets(ee, torch.from_numpy(action)[None])
-        result = solve_ik(self.arm.kinematics, target, q)
-        return result.q[0].numpy(), bool(result.converged[0])
+        return self._ik_target(_check_action(action))
+
+    def _ik_target(self, action: np.ndarray) -> tuple[np.ndarray, bool]:
+        q = self.joints()
+        return self.ik.solve(clip_target(self.spec, self.ik.ee_pose(q), action), q)
 
     def step(self, action: np.ndarray) -> EnvObservation:
-        """Execute one end-effector displacement and return the new observation."""
-        q_target, _ = self.ik_target(action)
+        """Execute one end-effector displacement ``[2]`` (dx, dy) or ``[5]`` (dx, dy, dz, dyaw, gripper)
+        and return the new observation."""
+        action = _check_action(action)
+        q_target, _ = self._ik_target(action)
         if len(action) == 5:
             self.gripper = float(np.clip(action[4], 0.0, 1.0))
-            self._q_gripper_target = self.arm.gripper_joints(torch.tensor(self.gripper, dtype=torch.float64)).numpy()
         self.drive(q_target)
         return self.observe()
 
     def drive(self, q_target: np.ndarray) -> None:
-        """Track joint targets ``[J]`` for one action's duration, interpolated from the current joints."""
-        q_start = self.joints()
-        for i in range(self.substeps):
-            alpha = min(1.0, (i + 1) / (0.6 * self.substeps))  # reach the target early, then settle
-            self.scene.robot.set_targets(self.data, q_start + alpha * (q_target - q_start), self._q_gripper_target)
+        """Move the arm to joint targets ``[J]`` over one action's duration (gripper at its command)."""
+        q_target = np.asarray(q_target, dtype=np.float64)
+        if q_target.shape != (self.spec.dof,) or not np.isfinite(q_target).all():
+            raise ValueError(
+                f"q_target must be {self.spec.dof} finite joint positions, got shape {list(q_target.shape)}: {q_target.tolist()}"
+            )
+        ctrl = self.motion.controls(self.data.qpos[None], self.data.ctrl[None], q_target[None], np.array([self.gripper]))[0]
+        for row in ctrl:
+            self.data.ctrl[:] = row
             mujoco.mj_step(self.model, self.data)
+
+    # ------------------------------------------------------------------ planning
+    def simulate(
+        self,
+        state: SimState,
+        joint_targets: np.ndarray,
+        gripper: np.ndarray,
+        render: Literal["last", "all"] = "last",
+    ) -> Simulation:
+        """Run B candidate sequences of T actions from ``state`` and render their outcomes.
+
+        Candidate b starts from ``state`` and applies, at action t, the joint targets
+        ``joint_targets[b, t]`` and gripper command ``gripper[b, t]`` exactly as :meth:`drive` does;
+        ``P_r`` (:meth:`rac_core.robot.arm.ArmRobot.rollout`) already computed those joints, so no IK
+        runs here. The environment's own state is left untouched.
+
+        Args:
+            state: where every candidate starts (:meth:`get_state`).
+            joint_targets: [B, T, J] arm joint targets.
+            gripper: [B, T] gripper commands in [0, 1].
+            render: ``"last"`` renders the outcome of the last action only, ``"all"`` every action.
+
+        Returns:
+            :class:`Simulation`; identical for identical inputs, whatever the thread count.
+
+        Raises:
+            ValueError: a wrong state, shape, non-finite value or render mode (named).
+        """
+        self._check_state(state)
+        joint_targets = np.asarray(joint_targets, dtype=np.float64)
+        gripper = np.asarray(gripper, dtype=np.float64)
+        J = self.spec.dof
+        if joint_targets.ndim != 3 or joint_targets.shape[2] != J or 0 in joint_targets.shape:
+            raise ValueError(f"joint_targets must be [B, T, {J}] with B, T >= 1, got shape {list(joint_targets.shape)}")
+        B, T, _ = joint_targets.shape
+        if gripper.shape != (B, T):
+            raise ValueError(f"gripper must be [B, T] = [{B}, {T}] like joint_targets, got shape {list(gripper.shape)}")
+        for name, value in (("joint_targets", joint_targets), ("gripper", gripper)):
+            if not np.isfinite(value).all():
+                bad = np.argwhere(~np.isfinite(value.reshape(B, T, -1)).all(-1))[:5].tolist()
+                raise ValueError(f"{name} contains NaN or inf at [b, t] = {bad}")
+        if render not in ("last", "all"):
+            raise ValueError(f"render must be 'last' or 'all', got {render!r}")
+
+        sims = mj_batch.Batch(self.model, nsim=B, nthread=self.threads)
+        sims.state[:] = state.physics
+        qpos, ctrl = sims.bind("qpos"), sims.bind("ctrl")
+        poses = np.empty((B, T, len(self.scene.object_qpos), 7))
+        joints = np.empty((B, T, J))
+        images = []
+        for t in range(T):
+            commands = self.motion.controls(qpos, ctrl, joint_targets[:, t], gripper[:, t])
+            sims.rollout(self.substeps, commands, record=())
+            unstable = np.flatnonzero(sims.warning[:, :, 0].any(axis=1))
+            if len(unstable):
+                raise RuntimeError(f"simulate: the physics of candidates {unstable[:5].tolist()} became unstable at action {t}")
+            poses[:, t] = _object_poses(qpos, self.scene.object_qpos, batched=True)
+            joints[:, t] = qpos[:, self.scene.robot.arm_qpos]
+            if render == "all" or t == T - 1:
+                images.append(np.stack([self._render_qpos(qpos[b]) for b in range(B)]))
+        return Simulation(images=np.stack(images, axis=1), object_poses=poses, joints=joints)
+
+    def _render_qpos(self, qpos: np.ndarray) -> np.ndarray:
+        """Images [V, H, W, 3] of the scene at positions ``qpos [nq]``."""
+        d = self._render_data
+        d.qpos[:] = qpos
+        _update_kinematics(self.model, d)
+        return self.renderer.render(d, masks=False).images
 
     # ------------------------------------------------------------------ rendering
     def observe(self) -> EnvObservation:
-        mujoco.mj_forward(self.model, self.data)
-        images, masks, depths = [], [], []
-        r = self._renderer
-        for camera in self.cameras:
-            r.update_scene(self.data, camera.name)
-            images.append(r.render().copy())
-            r.enable_segmentation_rendering()
-            seg = r.render()
-            r.disable_segmentation_rendering()
-            masks.append((seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & self._robot_geom[np.maximum(seg[..., 0], 0)] & (seg[..., 0] >= 0))
-            if self.depth:
-                r.enable_depth_rendering()
-                depths.append(r.render().astype(np.float32))
-                r.disable_depth_rendering()
-        ee = self.ee_pose()
-        ee_state = self.arm.ee_state(torch.from_numpy(ee), torch.tensor(self.gripper, dtype=torch.float64)).numpy()
+        """Render every view and report the robot's and objects' state."""
+        _update_kinematics(self.model, self.data)
+        frames = self.renderer.render(self.data, masks=True, depth=self.depth)
+        joints = self.joints()
+        ee = self.ik.ee_pose(joints)
+        ee_state = np.concatenate([(ee[:3] - self._low) / self._span, ee[3:], [self.gripper]])
         return EnvObservation(
-            images=np.stack(images),
-            masks=np.stack(masks),
-            depth=np.stack(depths) if self.depth else None,
+            images=frames.images,
+            masks=frames.masks,  # type: ignore[arg-type]
+            depth=frames.depth,
             ee_pose=ee.astype(np.float32),
             ee_state=ee_state.astype(np.float32),
-            joints=self.joints().astype(np.float32),
+            joints=joints.astype(np.float32),
             gripper=self.gripper,
             object_poses=self.object_poses().astype(np.float32),
         )
 
     def render_world(self, object_poses: np.ndarray | None = None) -> np.ndarray:
-        """Images ``[V, H, W, 3]`` with the robot hidden, objects at ``object_poses`` (default: where they are).
+        """Images ``[V, H, W, 3]`` with the robot hidden, objects at ``object_poses`` ``[N, 3]`` / ``[N, 7]``
+        (default: where they are). The simulation's state is not touched.
 
         This is how goal images are made: the goal world configuration without the robot.
         """
-        saved = self.get_state() if object_poses is not None else None
+        d = self._render_data
+        d.qpos[:] = self.data.qpos
         if object_poses is not None:
-            self.set_object_poses(object_poses)
-        mujoco.mj_forward(self.model, self.data)
-        images = []
-        for camera in self.cameras:
-            self._renderer.update_scene(self.data, camera.name, scene_option=self._no_robot)
-            images.append(self._renderer.render().copy())
-        if saved is not None:
-            self.set_state(saved)
-        return np.stack(images)
+            self.set_object_poses(object_poses, d)
+        _update_kinematics(self.model, d)
+        return self.renderer.render_world(d)
+
+
+def _update_kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """Body, geom, camera and light poses of ``data.qpos``: all rendering reads; the state is unchanged."""
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_camlight(model, data)
+
+
+def _object_poses(qpos: np.ndarray, addresses: np.ndarray, batched: bool = False) -> np.ndarray:
+    """Object poses [N, 7] from ``qpos [nq]`` (or [B, N, 7] from ``[B, nq]``)."""
+    index = addresses[:, None] + np.arange(7)
+    return qpos[:, index] if batched else qpos[index]
+
+
+def _check_action(action: np.ndarray) -> np.ndarray:
+    action = np.asarray(action, dtype=np.float64)
+    if action.shape not in ((2,), (5,)) or not np.isfinite(action).all():
+        raise ValueError(
+            "an action is 2 (dx, dy) or 5 (dx, dy, dz, dyaw, gripper) finite values, "
+            f"got shape {list(action.shape)}: {action.tolist()}"
+        )
+    return action

@@ -1,7 +1,9 @@
 """The MuJoCo tabletop scene: table, objects, cameras, and any registered robot at its base placement.
 
 Everything but the robot is the same for every robot: swapping the robot keeps the table, the objects
-and the cameras identical, which is what zero-shot transfer between robots needs.
+and the cameras identical, which is what zero-shot transfer between robots needs (a robot whose base
+stands above the table gets a pedestal under it). The robot's hand is made able to grasp
+(:mod:`rac_core.sim.hand`: finer collision geometry, a stronger gripper).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from rac_core.config import CameraConfig  # noqa: E402
 from rac_core.robot.mujoco_model import RobotHandles, RobotIds, attach_robot  # noqa: E402
 from rac_core.robot.spec import RobotSpec  # noqa: E402
 from rac_core.robot.variants import RobotVariant  # noqa: E402
+from rac_core.sim.hand import refine_hand_collisions, set_grip  # noqa: E402
 
 __all__ = ["ObjectConfig", "PlatformConfig", "SceneConfig", "Scene", "build_scene", "ROBOT_GROUP", "FRONT_VIEW", "SIDE_VIEW"]
 
@@ -48,7 +51,7 @@ class ObjectConfig(BaseModel):
     friction: float = Field(0.6, gt=0)
 
     @model_validator(mode="after")
-    def _check_size(self) -> "ObjectConfig":
+    def _check_size(self) -> ObjectConfig:
         expected = 3 if self.shape == "box" else 2
         if len(self.size) != expected or min(self.size) <= 0:
             raise ValueError(f"a {self.shape} needs {expected} positive size values, got {self.size}")
@@ -98,8 +101,13 @@ class SceneConfig(BaseModel):
         platform: optional static platform (pick-and-place).
         cameras: the static views (the first is the main view).
         table_size: (x, y) half-extents of the table top, metres.
-        timestep: physics step, seconds.
+        timestep: physics step, seconds. At 8 ms the arm tracks its targets and holds a grasped
+            block as well as at 4 ms, for half the cost.
         shadows: render shadows (off by default: ~35x faster rendering).
+        supersample: antialiasing, samples per pixel along each axis (1: none); see
+            :mod:`rac_core.sim.render`.
+        robot_friction: sliding friction coefficient of every robot geom (fingers included).
+        grip_force: newtons the gripper squeezes with at most (see :mod:`rac_core.sim.hand`).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -108,8 +116,11 @@ class SceneConfig(BaseModel):
     platform: PlatformConfig | None = None
     cameras: list[CameraConfig] = Field(default_factory=_default_cameras, min_length=1)
     table_size: tuple[float, float] = (0.5, 0.5)
-    timestep: float = Field(0.004, gt=0, le=0.01)
+    timestep: float = Field(0.008, gt=0, le=0.01)
     shadows: bool = False
+    supersample: int = Field(2, ge=1, le=4)
+    robot_friction: float = Field(1.0, gt=0)
+    grip_force: float = Field(10.0, gt=0)
 
 
 @dataclass
@@ -196,12 +207,17 @@ def build_scene(robot: RobotSpec, config: SceneConfig | None = None, variant: Ro
     for geom in spec.geoms:
         if geom.name.startswith(handles.prefix):
             geom.group = ROBOT_GROUP
+            geom.friction = [config.robot_friction, 0.005, 0.0001]
+    refine_hand_collisions(spec, handles)
     model = spec.compile()
     model.vis.quality.shadowsize = 4096 if config.shadows else 0
-    model.vis.global_.offwidth = max(model.vis.global_.offwidth, max(c.width for c in cameras))
-    model.vis.global_.offheight = max(model.vis.global_.offheight, max(c.height for c in cameras))
+    model.vis.quality.offsamples = 0  # antialiasing is supersampling (cheaper in software rendering)
+    model.vis.global_.offwidth = max(model.vis.global_.offwidth, config.supersample * max(c.width for c in cameras))
+    model.vis.global_.offheight = max(model.vis.global_.offheight, config.supersample * max(c.height for c in cameras))
     bodies = np.array([model.body(f"object{i}").id for i in range(len(config.objects))])
     joints = [model.joint(f"object{i}") for i in range(len(config.objects))]
     qpos = np.array([j.qposadr[0] for j in joints])
     dof = np.array([j.dofadr[0] for j in joints])
-    return Scene(model, handles.bind(model), handles, cameras, bodies, qpos, dof, config)
+    ids = handles.bind(model)
+    set_grip(model, ids, robot, config.grip_force)
+    return Scene(model, ids, handles, cameras, bodies, qpos, dof, config)

@@ -1,8 +1,12 @@
-"""Tasks in the tabletop scene. Instances come from a seed, so every controller sees the same ones.
+"""Push (the paper's simulated push, scaled to the shared workspace).
 
-Push (the paper's simulated push, scaled to the shared workspace): the object starts near the
-workspace centre, the goal is a fixed distance away in a random direction, and the gripper starts
-behind the object (on the far side from the goal) at the push height, with a little noise.
+The object starts near the workspace centre, the goal is a fixed distance away in a random
+direction, and the gripper starts closed behind the object (on the far side from the goal) at the
+push height, with a little noise. Its yaw puts the closing axis across the push direction: the
+shipped hands are about 2 cm thick that way (5 cm along the closing axis), so they push with a
+broad face and start clear of the object whatever its yaw. Success: the object's centre ends within ``success_threshold``
+of the goal in the table plane. Instances come from a seed, so every controller and every robot
+sees the same ones.
 """
 
 from __future__ import annotations
@@ -10,22 +14,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 from pydantic import BaseModel, ConfigDict, Field
 
 from rac_core.protocols import Goal
 from rac_core.sim.env import EnvObservation, TabletopEnv
+from rac_core.sim.tasks.common import goal, with_others_parked
 
 __all__ = ["PushTaskConfig", "PushInstance", "PushTask"]
 
 
 class PushTaskConfig(BaseModel):
-    """Push task geometry, metres. The paper (WidowX-sized workspace) used 5 cm / 10 cm / 1 cm.
+    """Push task geometry, metres.
+
+    The paper's push (a WidowX-sized workspace) starts the object within 5 cm of the centre and puts
+    the goal 10 cm away, with 1 cm of gripper noise and success under 5 cm. The shared workspace is
+    x, y in [-0.09, 0.09] (the SO-101 reaches no further pointing down), so start radius and goal
+    distance are scaled by 0.6 to 3 cm and 6 cm: start and goal then always lie inside it.
 
     Attributes:
         start_radius: the object starts within this distance of the workspace centre.
         goal_distance: the goal is this far from the start, in a uniformly random direction.
-        behind_distance: gripper start distance behind the object's centre (away from the goal).
+        behind_distance: gripper start distance behind the object's centre (away from the goal);
+            5.5 cm keeps a 1 cm-thick hand clear of a 4 cm block at any yaw despite the noise.
         start_noise: uniform noise on the gripper start, per axis.
         steps: actions per episode.
         success_threshold: success when the object ends within this distance of the goal.
@@ -35,7 +45,7 @@ class PushTaskConfig(BaseModel):
 
     start_radius: float = Field(0.03, ge=0)
     goal_distance: float = Field(0.06, gt=0)
-    behind_distance: float = Field(0.045, gt=0)
+    behind_distance: float = Field(0.055, gt=0)
     start_noise: float = Field(0.01, ge=0)
     steps: int = Field(10, ge=1)
     success_threshold: float = Field(0.03, gt=0)
@@ -74,24 +84,24 @@ class PushTask:
         direction = rng.uniform(0, 2 * np.pi)
         unit = np.array([np.cos(direction), np.sin(direction)])
         yaw = rng.uniform(-np.pi / 4, np.pi / 4)
-        goal = start + c.goal_distance * unit
+        target = start + c.goal_distance * unit
         ee_xy = start - c.behind_distance * unit + rng.uniform(-c.start_noise, c.start_noise, size=2)
+        ee_yaw = (direction + np.pi / 2 + np.pi / 2) % np.pi - np.pi / 2  # closing axis across the push, in [-pi/2, pi/2)
         return PushInstance(
             seed=seed,
             object_start=np.array([*start, yaw]),
-            object_goal=np.array([*goal, yaw]),
-            ee_start=np.array([*ee_xy, push_height, 0.0]),
+            object_goal=np.array([*target, yaw]),
+            ee_start=np.array([*ee_xy, push_height, ee_yaw]),
         )
 
     def reset(self, env: TabletopEnv, instance: PushInstance) -> EnvObservation:
         """Put the object at its start and the gripper (closed) at its start pose."""
         q = env.joints_for(instance.ee_start)
-        return env.reset(object_poses=self._objects(env, instance.object_start), joints=q, gripper=1.0)
+        return env.reset(object_poses=with_others_parked(env, instance.object_start), joints=q, gripper=1.0)
 
     def goal(self, env: TabletopEnv, instance: PushInstance) -> Goal:
         """The object-only goal image (robot hidden) for ``instance``."""
-        images = env.render_world(self._objects(env, instance.object_goal))
-        return Goal(images=torch.from_numpy(images))
+        return goal(env, instance.object_goal)
 
     def distance(self, observation: EnvObservation, instance: PushInstance) -> float:
         """Distance (metres) of the first object's centre from its goal, in the table plane."""
@@ -99,10 +109,3 @@ class PushTask:
 
     def success(self, observation: EnvObservation, instance: PushInstance) -> bool:
         return self.distance(observation, instance) < self.config.success_threshold
-
-    @staticmethod
-    def _objects(env: TabletopEnv, first: np.ndarray) -> np.ndarray:
-        """Poses [N, 3] with the task object first and any others parked out of the workspace."""
-        n = len(env.scene.object_qpos)
-        parked = [np.array([0.3, -0.3 + 0.12 * i, 0.0]) for i in range(1, n)]
-        return np.stack([first, *parked])

@@ -2,7 +2,7 @@
 
 Some URDFs ship scanned or CAD-exported meshes with hundreds of thousands of triangles (the SO-101
 has 322k), which makes software rendering at 64 x 48 cost ~150 ms per frame for no visible gain.
-Meshes above a face budget are simplified by vertex clustering (vertices merged on a 3 mm grid,
+Meshes above a face budget are simplified by vertex clustering (vertices merged on a 5 mm grid,
 collapsed triangles dropped) into a cache folder; the MuJoCo
 model, and therefore the torch mask renderer that reads MuJoCo's compiled meshes, use the result,
 so images and masks stay consistent.
@@ -21,7 +21,7 @@ from rac_core.io import atomic_write_bytes
 __all__ = ["MAX_RENDER_FACES", "CLUSTER_CELL", "cache_dir", "read_stl", "cluster_vertices", "render_mesh"]
 
 MAX_RENDER_FACES = 2000  # meshes with more triangles are simplified
-CLUSTER_CELL = 0.003  # metres; a pixel of the 64 x 48 views spans ~5 mm at the robot
+CLUSTER_CELL = 0.005  # metres; about one pixel of the 64 x 48 views at the robot
 
 
 def cache_dir() -> Path:

@@ -32,7 +32,7 @@ import torch  # noqa: E402
 
 from rac_core.data import ShardWriter  # noqa: E402
 from rac_core.sim.collection import RandomEpisodes, RandomPolicyConfig  # noqa: E402
-from rac_core.sim.robots import simulated_robot  # noqa: E402
+from rac_core.robot.arm import registered_spec  # noqa: E402
 from rac_core.sim.scene import SceneConfig  # noqa: E402
 
 
@@ -127,7 +127,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|")
     makers = {}
     for name in args.robots:
-        spec, variant = simulated_robot(name)
+        spec, variant = registered_spec(name)
         maker = makers[name] = RandomEpisodes(spec, scene, RandomPolicyConfig(length=args.length), variant)
         maker(0)  # warm-up: builds the environment
         rate, write_ms = throughput(maker, args.episodes, args.runs, first_seed=1)

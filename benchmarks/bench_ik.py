@@ -37,20 +37,16 @@ import torch  # noqa: E402
 
 from rac_core.robot.ik import solve_ik  # noqa: E402
 from rac_core.robot.kinematics import Kinematics, rpy_matrix  # noqa: E402
+from rac_core.robot.arm import registered_spec  # noqa: E402
 from rac_core.robot.spec import RobotSpec  # noqa: E402
 from rac_core.robot.urdf import load_urdf  # noqa: E402
 
 
 def _robot(name: str) -> RobotSpec:
-    if name == "franka":
-        from rac_robot_franka import SPEC
-    elif name == "so101":
-        from rac_robot_so101 import SPEC
-    elif name == "ur5":
-        from rac_robot_ur5 import SPEC
-    else:
-        raise SystemExit(f"unknown robot {name!r}; choose franka, so101 or ur5")
-    return SPEC
+    try:
+        return registered_spec(name)[0]
+    except KeyError as exc:
+        raise SystemExit(str(exc)) from None
 
 
 class PinocchioIK:

@@ -37,19 +37,15 @@ from rac_core.robot.kinematics import Kinematics  # noqa: E402
 from rac_core.robot.mask_renderer import TorchMaskRenderer  # noqa: E402
 from rac_core.robot.masks import MujocoMaskRenderer  # noqa: E402
 from rac_core.robot.mujoco_model import RobotScene, robot_scene  # noqa: E402
+from rac_core.robot.arm import registered_spec  # noqa: E402
 from rac_core.robot.spec import RobotSpec  # noqa: E402
 
 
 def _robot(name: str) -> RobotSpec:
-    if name == "franka":
-        from rac_robot_franka import SPEC
-    elif name == "so101":
-        from rac_robot_so101 import SPEC
-    elif name == "ur5":
-        from rac_robot_ur5 import SPEC
-    else:
-        raise SystemExit(f"unknown robot {name!r}; choose franka, so101 or ur5")
-    return SPEC
+    try:
+        return registered_spec(name)[0]
+    except KeyError as exc:
+        raise SystemExit(str(exc)) from None
 
 
 def _elapsed(fn: Callable[[], object]) -> float:

@@ -157,12 +157,12 @@ def collect_command(
 
     from rac_core.data import collect
     from rac_core.sim.collection import RandomEpisodes, RandomPolicyConfig
-    from rac_core.sim.robots import simulated_robot
+    from rac_core.robot.arm import registered_spec
     from rac_core.sim.scene import SceneConfig
 
     scene_config = SceneConfig.model_validate(yaml.safe_load(scene.read_text()) if scene else {})
     variant_fields = yaml.safe_load(variant.read_text()) if variant else None
-    spec, robot_variant = simulated_robot(robot, variant_fields)
+    spec, robot_variant = registered_spec(robot, variant_fields)
     policy = RandomPolicyConfig(length=length, xy_sigma=xy_sigma, correlation=correlation)
     maker = RandomEpisodes(spec, scene_config, policy, robot_variant, depth)
     result = collect(maker, episodes, out, episodes_per_shard=per_shard, workers=workers, shard=_shard(shard), seed=seed)

@@ -10,6 +10,7 @@ import torch
 
 from rac_core.robot.ik import solve_ik
 from rac_core.robot.kinematics import Kinematics
+from rac_core.robot.arm import registered_spec
 from rac_core.robot.spec import RobotSpec
 
 ROBOTS = ("so101", "franka", "ur5")
@@ -19,13 +20,7 @@ YAW_RANGE = math.pi / 2
 
 
 def robot_spec(name: str) -> RobotSpec:
-    if name == "so101":
-        from rac_robot_so101 import SPEC
-    elif name == "franka":
-        from rac_robot_franka import SPEC
-    else:
-        from rac_robot_ur5 import SPEC
-    return SPEC
+    return registered_spec(name)[0]
 
 
 def uniform_targets(spec: RobotSpec, n: int, seed: int, dtype: torch.dtype = torch.float64) -> torch.Tensor:

@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from rac_core.robot.kinematics import Kinematics, rpy_matrix, yaw_of_rotation
+from rac_core.robot.arm import registered_spec
 from rac_core.robot.spec import RobotSpec
 from rac_core.robot.urdf import load_urdf
 from rac_core.robot.variants import RobotVariant
@@ -20,13 +21,7 @@ N_CONFIGS = 1000
 
 
 def robot_spec(name: str) -> RobotSpec:
-    if name == "so101":
-        from rac_robot_so101 import SPEC
-    elif name == "franka":
-        from rac_robot_franka import SPEC
-    else:
-        from rac_robot_ur5 import SPEC
-    return SPEC
+    return registered_spec(name)[0]
 
 
 def random_q(kin: Kinematics, n: int, seed: int = 0) -> torch.Tensor:

@@ -19,22 +19,18 @@ from rac_core.robot.kinematics import Kinematics  # noqa: E402
 from rac_core.robot.mask_renderer import TorchMaskRenderer  # noqa: E402
 from rac_core.robot.masks import MujocoMaskRenderer, refine_mask_with_depth  # noqa: E402
 from rac_core.robot.mujoco_model import attach_robot, robot_scene  # noqa: E402
+from rac_core.robot.arm import registered_spec
 from rac_core.robot.spec import RobotSpec, Workspace  # noqa: E402
 
 N_CONFIGS = 200
 # Camera distance from the workspace per robot, and renderer options. The SO-101 is small and full of
-# sub-centimetre gaps between its printed parts, so it is viewed from nearer and sampled more densely.
-RIGS = {"franka": (1.0, {}), "ur5": (1.0, {}), "so101": (0.6, {"point_spacing_px": 0.5})}
+# sub-centimetre gaps between its printed parts, so it is viewed from nearer and sampled densely enough
+# that hole filling (which would close those gaps) is not needed.
+RIGS = {"franka": (1.0, {}), "ur5": (1.0, {}), "so101": (0.6, {"point_spacing_px": 0.5, "fill_holes": False})}
 
 
 def robot_spec(name: str) -> RobotSpec:
-    if name == "franka":
-        from rac_robot_franka import SPEC
-    elif name == "so101":
-        from rac_robot_so101 import SPEC
-    else:
-        from rac_robot_ur5 import SPEC
-    return SPEC
+    return registered_spec(name)[0]
 
 
 def cameras(distance: float, width: int = 64, height: int = 48) -> list[Camera]:

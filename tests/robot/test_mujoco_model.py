@@ -15,6 +15,7 @@ import mujoco  # noqa: E402
 
 from rac_core.camera import Camera  # noqa: E402
 from rac_core.robot.mujoco_model import RobotScene, attach_robot, robot_scene  # noqa: E402
+from rac_core.robot.arm import registered_spec
 from rac_core.robot.spec import RobotSpec  # noqa: E402
 from rac_core.robot.variants import RobotVariant  # noqa: E402
 
@@ -22,13 +23,7 @@ ROBOTS = ("franka", "so101", "ur5")
 
 
 def robot_spec(name: str) -> RobotSpec:
-    if name == "franka":
-        from rac_robot_franka import SPEC
-    elif name == "so101":
-        from rac_robot_so101 import SPEC
-    else:
-        from rac_robot_ur5 import SPEC
-    return SPEC
+    return registered_spec(name)[0]
 
 
 @pytest.fixture(scope="module", params=ROBOTS)

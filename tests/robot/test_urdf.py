@@ -15,6 +15,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 
+from rac_core.robot.arm import registered_spec
 from rac_core.robot.spec import RobotSpec  # noqa: E402
 from rac_core.robot.urdf import load_urdf, mujoco_urdf, urdf_link_names  # noqa: E402
 from rac_core.robot.variants import RobotVariant  # noqa: E402
@@ -23,13 +24,7 @@ ROBOTS = ("franka", "so101", "ur5")
 
 
 def robot_spec(name: str) -> RobotSpec:
-    if name == "franka":
-        from rac_robot_franka import SPEC
-    elif name == "so101":
-        from rac_robot_so101 import SPEC
-    else:
-        from rac_robot_ur5 import SPEC
-    return SPEC
+    return registered_spec(name)[0]
 
 
 @pytest.mark.parametrize("name", ROBOTS)

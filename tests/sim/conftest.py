@@ -10,7 +10,7 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from rac_core.sim.env import TabletopEnv  # noqa: E402
-from rac_core.sim.robots import simulated_robot  # noqa: E402
+from rac_core.robot.arm import registered_spec  # noqa: E402
 from rac_core.sim.scene import SceneConfig  # noqa: E402
 from rac_core.sim.tasks import PickPlaceTaskConfig  # noqa: E402
 
@@ -25,7 +25,7 @@ def make_env() -> Iterator[Callable[..., TabletopEnv]]:
 
     def make(robot: str, scene: str = "default") -> TabletopEnv:
         if (robot, scene) not in envs:
-            spec, variant = simulated_robot(robot)
+            spec, variant = registered_spec(robot)
             envs[robot, scene] = TabletopEnv(spec, SCENES[scene], variant)
         return envs[robot, scene]
 

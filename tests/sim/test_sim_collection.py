@@ -8,11 +8,11 @@ import numpy as np
 
 from rac_core.data import SequenceDataset, collect, episode_seed
 from rac_core.sim.collection import RandomEpisodes, RandomPolicyConfig
-from rac_core.sim.robots import simulated_robot
+from rac_core.robot.arm import registered_spec
 
 
 def test_collection_round_trips(tmp_path: Path) -> None:
-    spec, variant = simulated_robot("so101")
+    spec, variant = registered_spec("so101")
     maker = RandomEpisodes(spec, policy=RandomPolicyConfig(length=6), variant=variant)
     result = collect(maker, episodes=2, out_dir=tmp_path, episodes_per_shard=2, workers=1, seed=5, progress=False)
     assert result.episodes == 2 and result.frames == 12 and len(result.written) == 1

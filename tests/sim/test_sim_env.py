@@ -11,7 +11,7 @@ import torch
 from rac_core.robot.ik import solve_ik
 from rac_core.sim.collection import RandomEpisodes, RandomPolicyConfig
 from rac_core.sim.ik import clip_target
-from rac_core.sim.robots import simulated_robot
+from rac_core.robot.arm import registered_spec
 
 OBJECT = np.array([[0.0, 0.0, 0.3]])
 
@@ -24,7 +24,7 @@ def start(env, xy=(-0.05, 0.0)):
 
 @pytest.mark.parametrize("robot", ["so101", "franka"])
 def test_same_seed_same_episode(robot: str) -> None:
-    spec, variant = simulated_robot(robot)
+    spec, variant = registered_spec(robot)
     policy = RandomPolicyConfig(length=6)
     a, b = RandomEpisodes(spec, policy=policy, variant=variant), RandomEpisodes(spec, policy=policy, variant=variant)
     first, again, other = a(7), b(7), a(8)

@@ -15,7 +15,7 @@ from rac_core.plugins import get_registry  # noqa: E402
 from rac_core.robot.mujoco_model import robot_mjspec  # noqa: E402
 from rac_core.sim.hand import COLLISION_GROUP  # noqa: E402
 from rac_core.sim.render import SceneRenderer  # noqa: E402
-from rac_core.sim.robots import simulated_robot  # noqa: E402
+from rac_core.robot.arm import registered_spec  # noqa: E402
 from rac_core.sim.scene import FRONT_VIEW, SIDE_VIEW, ObjectConfig, PlatformConfig, SceneConfig, build_scene  # noqa: E402
 
 ROBOTS = tuple(get_registry().names("robot"))  # every installed robot plugin
@@ -43,7 +43,7 @@ def test_every_robot_gets_the_same_table_objects_and_cameras() -> None:
     assert {"so101", "franka", "ur5"} <= set(ROBOTS)
     worlds = {}
     for name in ROBOTS:
-        spec, _ = simulated_robot(name)
+        spec, _ = registered_spec(name)
         scene = build_scene(spec, WORLD)
         worlds[name] = world_of(scene.model)
         has_pedestal = any(scene.model.geom(i).name == "pedestal" for i in range(scene.model.ngeom))
@@ -55,7 +55,7 @@ def test_every_robot_gets_the_same_table_objects_and_cameras() -> None:
 
 @pytest.mark.parametrize("robot", ["so101", "franka"])
 def test_hand_collides_by_hidden_massless_pieces(robot: str) -> None:
-    spec, _ = simulated_robot(robot)
+    spec, _ = registered_spec(robot)
     scene = build_scene(spec)
     model = scene.model
     pieces = np.flatnonzero(model.geom_group == COLLISION_GROUP)
@@ -71,14 +71,14 @@ def test_hand_collides_by_hidden_massless_pieces(robot: str) -> None:
 
 
 def test_grip_force_is_limited() -> None:
-    spec, _ = simulated_robot("franka")
+    spec, _ = registered_spec("franka")
     scene = build_scene(spec, SceneConfig(grip_force=12.0))
     ranges = scene.model.actuator_forcerange[scene.robot.gripper_actuators]
     np.testing.assert_allclose(ranges, [[-12.0, 12.0]] * len(ranges))
 
 
 def random_states(robot: str, count: int, seed: int = 0) -> tuple[object, list[np.ndarray]]:
-    spec, _ = simulated_robot(robot)
+    spec, _ = registered_spec(robot)
     scene = build_scene(spec, SceneConfig(cameras=[FRONT_VIEW, SIDE_VIEW]))
     rng = np.random.default_rng(seed)
     home = np.asarray(spec.home)
@@ -142,7 +142,7 @@ def test_depth_equals_mujoco_depth() -> None:
 
 
 def test_renderer_rejects_mixed_resolutions() -> None:
-    spec, _ = simulated_robot("ur5")
+    spec, _ = registered_spec("ur5")
     scene = build_scene(spec, SceneConfig(cameras=[FRONT_VIEW, SIDE_VIEW.model_copy(update={"width": 32, "height": 24})]))
     with pytest.raises(ValueError, match="share one resolution"):
         SceneRenderer(scene)

@@ -56,20 +56,20 @@ def plugins_command(
     """List installed plugins and the kinds they register."""
     host = get_host()
     table = Table(title="rac plugins")
-    for column in ("kind", "name", "plugin", "distribution", "version", "status"):
-        table.add_column(column)
+    for column in ("kind", "name", "plugin", "distribution", "status", "description"):
+        table.add_column(column, overflow="fold")
     for info in host.plugins:
+        dist = f"{info.distribution} {info.version}"
         if info.status != "loaded":
-            status = info.status if info.error is None else f"[red]{info.status}[/red]: {info.error}"
-            table.add_row("-", "-", info.name, info.distribution, info.version, status)
+            status = info.status if info.error is None else f"[red]{info.status}[/red]"
+            table.add_row("-", "-", info.name, dist, status, info.error or "")
             continue
         if not info.kinds:
-            table.add_row("-", "-", info.name, info.distribution, info.version, "loaded (registers nothing)")
+            table.add_row("-", "-", info.name, dist, "loaded", "registers nothing")
         for component, name in info.kinds:
-            description = host.registry.get(component, name).description
-            status = "ok" + (f" - {description}" if description else "")
-            table.add_row(component, name, info.name, info.distribution, info.version, status)
-    console.print(table)
+            table.add_row(component, name, info.name, dist, "ok", host.registry.get(component, name).description)
+    wide = Console(width=max(console.width, 140)) if not console.is_terminal else console
+    wide.print(table)
     if verbose:
         for info in host.failed():
             errors.print(f"[bold]{info.name}[/bold] ({info.distribution} {info.version}):\n{info.details}")

@@ -55,7 +55,7 @@ def test_world_model_action_dim_must_match_the_action_space() -> None:
 
 
 def test_camera_size_must_match_the_world_model() -> None:
-    from rac_core.registry import BuildContext, ComponentConfig, Registration
+    from rac_core.registry import ComponentConfig, Registration
     from rac_core.plugins import PluginHost
     from rac_core.world_models.static import StaticWorldModel
 

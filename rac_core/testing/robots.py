@@ -22,7 +22,6 @@ import pytest
 import torch
 
 from rac_core.camera import Camera
-from rac_core.protocols import RobotState
 from rac_core.robot.arm import ArmRobot
 from rac_core.robot.ik import solve_ik
 from rac_core.robot.kinematics import Kinematics, rpy_matrix

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from rac_core.hookspecs import hookimpl
 from rac_core.registry import Register
+from rac_core.world_models.learned import register_learned_world_models
 from rac_core.world_models.static import StaticWorldConfig, StaticWorldModel
 
 
@@ -15,3 +16,4 @@ def rac_register_world_models(register: Register) -> None:
         StaticWorldModel.from_config,
         description="nothing but the robot moves (baseline, no training)",
     )
+    register_learned_world_models(register)

@@ -1,0 +1,170 @@
+from __future__ import annotations
+
+import pytest
+import torch
+
+from rac_core.world_models.svg import PRESETS, SVG, SVGOptions, SVGSpec, make_spec
+
+TINY = SVGOptions(channels=(4, 8, 8), g_dim=8, z_dim=2, predictor_dim=8, latent_dim=4)
+W, H, T, N = 64, 48, 3, 4
+
+
+def network(kind: str, seed: int = 0) -> SVG:
+    torch.manual_seed(seed)
+    return SVG(make_spec(kind, TINY, (W, H), 2)).eval()
+
+
+def inputs(n: int = N, seed: int = 1) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    images = torch.rand(n, T + 1, 3, H, W, generator=g)
+    actions = torch.randn(n, T, 2, generator=g)
+    masks = torch.zeros(n, T + 1, H, W, dtype=torch.bool)
+    for t in range(T + 1):  # a robot block moving right
+        masks[:, t, 20:34, 4 + 6 * t : 16 + 6 * t] = True
+    states = torch.rand(n, T + 1, 5, generator=g)
+    return images, actions, masks, states
+
+
+@pytest.mark.parametrize("kind", ["ra", "vf", "vf_state"])
+def test_shapes_of_training_pass_and_rollout(kind: str) -> None:
+    model = network(kind)
+    images, actions, masks, states = inputs()
+    out = model(images, actions, masks, states, generator=torch.Generator().manual_seed(0))
+    assert out.predictions.shape == (N, T, 3, H, W)
+    assert out.kl.shape == (N, T) and bool((out.kl >= 0).all())
+    with torch.inference_mode():
+        frames = model.rollout(images[:, 0], actions, masks, states)
+    assert frames.shape == (N, T, 3, H, W)
+    assert float(frames.min()) >= 0.0 and float(frames.max()) <= 1.0
+
+
+def test_spatial_latent_is_6_by_8_for_both_presets() -> None:
+    paper = make_spec("ra", SVGOptions(preset="paper"), (64, 48), 5)
+    assert paper.latent_size == (6, 8) and not paper.space_to_depth
+    assert (paper.g_dim, paper.z_dim, paper.in_channels, paper.cond_dim) == (256, 64, 5, 5 + 2 * 5)
+    cpu = make_spec("ra", SVGOptions(), (64, 48), 2)
+    assert cpu.latent_size == (6, 8) and cpu.space_to_depth
+    model = SVG(make_spec("ra", TINY, (64, 48), 5))  # three levels after space-to-depth
+    g, skips = model.encoder(torch.zeros(2, 5 * 4, 24, 32))
+    assert g.shape == (2, 8, 6, 8) and [s.shape[-1] for s in skips] == [32, 16, 8]
+    full = SVG(make_spec("ra", SVGOptions(channels=(4, 8, 8, 8), g_dim=8, z_dim=2, predictor_dim=8, latent_dim=4, space_to_depth=False), (64, 48), 5))
+    g, skips = full.encoder(torch.zeros(2, 5, 48, 64))
+    assert g.shape == (2, 8, 6, 8) and [s.shape[-1] for s in skips] == [64, 32, 16, 8]
+
+
+@pytest.mark.parametrize("space_to_depth", [False, True])
+def test_both_layouts_give_the_same_interface(space_to_depth: bool) -> None:
+    torch.manual_seed(0)
+    channels = (4, 8, 8) if space_to_depth else (4, 8, 8, 8)
+    options = SVGOptions(channels=channels, g_dim=8, z_dim=2, predictor_dim=8, latent_dim=4, space_to_depth=space_to_depth)
+    model = SVG(make_spec("ra", options, (W, H), 2)).eval()
+    images, actions, masks, states = inputs()
+    out = model(images, actions, masks, states)
+    with torch.inference_mode():
+        frames = model.rollout(images[:, 0], actions, masks, states)
+    assert out.predictions.shape == frames.shape == (N, T, 3, H, W)
+    robot = masks[:, 1:].unsqueeze(2).expand_as(frames)
+    assert float(frames[robot].abs().max()) == 0.0 and float(out.predictions[robot].abs().max()) == 0.0
+
+
+def test_robot_aware_model_never_sees_robot_pixels() -> None:
+    images, actions, masks, states = inputs()
+    repainted = images.clone()
+    repainted[:, 0].masked_fill_(masks[:, 0].unsqueeze(1), 0.123)  # a differently coloured robot
+    ra, vf = network("ra"), network("vf")
+    with torch.inference_mode():
+        assert torch.equal(ra.rollout(images[:, 0], actions, masks, states), ra.rollout(repainted[:, 0], actions, masks, states))
+        assert not torch.allclose(vf.rollout(images[:, 0], actions), vf.rollout(repainted[:, 0], actions))
+
+
+def test_robot_aware_predictions_are_black_on_future_robot_pixels() -> None:
+    images, actions, masks, states = inputs()
+    with torch.inference_mode():
+        frames = network("ra").rollout(images[:, 0], actions, masks, states)
+    robot = masks[:, 1:].unsqueeze(2).expand_as(frames)
+    assert float(frames[robot].abs().max()) == 0.0
+    assert float(frames[~robot].abs().max()) > 0.0
+
+
+def test_posterior_encodes_the_target_frame() -> None:
+    model = network("ra")
+    images, actions, masks, states = inputs()
+    images.requires_grad_(True)
+    out = model(images, actions, masks, states, generator=torch.Generator().manual_seed(3))
+    (grad,) = torch.autograd.grad(out.predictions[:, 0].sum(), images)
+    # The first prediction's only path to frame 1 (its target) is the posterior.
+    world = ~masks[:, 1].unsqueeze(1).expand(-1, 3, -1, -1)
+    assert float(grad[:, 1][world].abs().sum()) > 0.0
+    assert float(grad[:, 1][~world].abs().sum()) == 0.0  # robot pixels of the target are masked out
+    assert float(grad[:, 2:].abs().sum()) == 0.0
+
+
+def test_scheduled_sampling_chooses_ground_truth_or_own_prediction_per_sample() -> None:
+    model = network("vf")
+    images, actions, _, _ = inputs()
+    teacher = torch.zeros(N, T, dtype=torch.bool)
+    teacher[0] = True  # sample 0 always sees ground truth, the others their own predictions
+
+    def predictions(mask: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return model(images, actions, teacher=mask, generator=torch.Generator().manual_seed(0)).predictions
+
+    mixed, forced, own = predictions(teacher), predictions(torch.ones_like(teacher)), predictions(torch.zeros_like(teacher))
+    assert not torch.allclose(forced[:, 1:], own[:, 1:])
+    assert torch.allclose(forced[:, 0], own[:, 0])  # the first input is always the ground truth
+    assert torch.allclose(mixed[0], forced[0], atol=1e-6)
+    assert torch.allclose(mixed[1:], own[1:], atol=1e-6)
+
+
+def test_rollout_is_batched_without_crosstalk_and_broadcasts_the_start() -> None:
+    model = network("ra")
+    images, actions, masks, states = inputs()
+    start = images[:1, 0]
+    with torch.inference_mode():
+        batched = model.rollout(start, actions, masks, states)
+        single = torch.cat([model.rollout(start, actions[i : i + 1], masks[i : i + 1], states[i : i + 1]) for i in range(N)])
+    assert torch.allclose(batched, single, atol=1e-5)
+
+
+def test_prior_mean_is_deterministic_and_sampling_is_not() -> None:
+    model = network("vf_state")
+    images, actions, _, states = inputs()
+    with torch.inference_mode():
+        first = model.rollout(images[:, 0], actions, states=states)
+        again = model.rollout(images[:, 0], actions, states=states)
+        s1 = model.rollout(images[:, 0], actions, states=states, sample=True, generator=torch.Generator().manual_seed(1))
+        s2 = model.rollout(images[:, 0], actions, states=states, sample=True, generator=torch.Generator().manual_seed(2))
+        s1_again = model.rollout(images[:, 0], actions, states=states, sample=True, generator=torch.Generator().manual_seed(1))
+    assert torch.equal(first, again)
+    assert not torch.allclose(s1, s2)
+    assert torch.equal(s1, s1_again)
+
+
+def test_inputs_are_checked_with_clear_errors() -> None:
+    model = network("ra")
+    images, actions, masks, states = inputs()
+    with pytest.raises(ValueError, match=r"masks \[N, T\+1, H, W\]"):
+        model.rollout(images[:, 0], actions)
+    with pytest.raises(ValueError, match=r"actions must be \[N, T, 2\]"):
+        model.rollout(images[:, 0], actions[..., :1], masks, states)
+    with pytest.raises(ValueError, match=r"states \[N, T\+1, 5\]"):
+        model.rollout(images[:, 0], actions, masks, states[:, :-1])
+
+
+def test_spec_validation_and_round_trip() -> None:
+    with pytest.raises(ValueError, match="60x45 is not divisible by 8"):
+        make_spec("ra", TINY, (60, 45), 2)
+    with pytest.raises(ValueError, match="unknown learned world model kind 'nope'"):
+        make_spec("nope", TINY, (64, 48), 2)
+    spec = make_spec("vf_state", TINY, (64, 48), 5)
+    assert SVGSpec.from_dict(spec.to_dict()) == spec
+    assert spec.state_dim == 5 and not spec.robot_aware
+
+
+def test_cpu_preset_is_small_and_paper_preset_matches_the_paper() -> None:
+    cpu = SVG(make_spec("ra", SVGOptions(), (64, 48), 2))
+    params = sum(p.numel() for p in cpu.parameters())
+    assert 100_000 < params < 600_000, params
+    assert PRESETS["paper"]["g_dim"] == 256 and PRESETS["paper"]["z_dim"] == 64
+    overridden = SVGOptions(preset="paper", z_dim=32).sizes()
+    assert overridden["z_dim"] == 32 and overridden["g_dim"] == 256

@@ -173,6 +173,67 @@ def collect_command(
     )
 
 
+def _datasets(data: list[Path], n_future: int, action_dim: int) -> tuple[list, dict[str, str]]:
+    from rac_core.data import SequenceDataset, fingerprint
+
+    datasets = [SequenceDataset(d, n_past=1, n_future=n_future, action_dims=action_dim, split="train") for d in data]
+    return datasets, {str(d): fingerprint(d) for d in data}
+
+
+def _report(result, out: Path) -> None:
+    console.print(
+        f"{out}: {result.kind} at step {result.step}, loss {result.loss:.4f}, "
+        f"{result.samples_per_s:.1f} samples/s; checkpoint {result.checkpoint}",
+        highlight=False,
+        soft_wrap=True,
+    )
+
+
+@app.command("train")
+@user_errors
+def train_command(
+    data: list[Path] = typer.Option(..., "--data", "-d", help="Dataset folder; repeat to mix robots."),
+    out: Path = typer.Option(..., "--out", "-o", help="Run folder (an existing run there is resumed)."),
+    kind: str = typer.Option("ra", help="World model kind: ra, vf or vf_state."),
+    preset: str = typer.Option("cpu", help="Network size preset: cpu or paper."),
+    steps: int = typer.Option(20_000, min=1, help="Total optimizer steps."),
+    batch_size: int = typer.Option(16, min=1),
+    action_dim: int = typer.Option(2, min=1, help="Action dimensions used (2: push dx, dy)."),
+    config: Path | None = typer.Option(None, help="YAML with any further training settings."),
+    device: str = typer.Option("cpu"),
+    seed: int = typer.Option(0),
+) -> None:
+    """Train a world model on collected data (Adam 3e-4, scheduled sampling, KL 1e-4)."""
+    import yaml
+
+    from rac_core.training import TrainConfig, train
+
+    extra = yaml.safe_load(config.read_text()) if config else {}
+    settings = {"kind": kind, "preset": preset, "steps": steps, "batch_size": batch_size, "action_dim": action_dim,
+                "device": device, "seed": seed, **(extra or {})}
+    train_config = TrainConfig.model_validate(settings)
+    datasets, prints = _datasets(data, train_config.n_future, train_config.action_dim)
+    _report(train(train_config, datasets, out, fingerprint=prints), out)
+
+
+@app.command("finetune")
+@user_errors
+def finetune_command(
+    checkpoint: Path = typer.Argument(..., help="Checkpoint of a trained world model."),
+    data: list[Path] = typer.Option(..., "--data", "-d", help="Target-robot dataset folder."),
+    out: Path = typer.Option(..., "--out", "-o", help="Run folder (an existing run there is resumed)."),
+    steps: int = typer.Option(10_000, min=1),
+    lr: float = typer.Option(1e-4, min=0.0),
+    batch_size: int = typer.Option(10, min=1),
+) -> None:
+    """Few-shot transfer: continue training a checkpoint on a few target-robot episodes."""
+    from rac_core.training import finetune, load_checkpoint
+
+    source = load_checkpoint(checkpoint)
+    datasets, prints = _datasets(data, int(source.config.get("n_future", 5)), int(source.config.get("action_dim", 2)))
+    _report(finetune(checkpoint, datasets, out, steps=steps, lr=lr, batch_size=batch_size, fingerprint=prints), out)
+
+
 @dataset_app.command("info")
 def dataset_info_command(
     directory: Path = typer.Argument(..., help="Folder of HDF5 shards (or one shard)."),

@@ -20,6 +20,8 @@ config_app = typer.Typer(help="Validate configs and print their schema.", no_arg
 app.add_typer(config_app, name="config")
 dataset_app = typer.Typer(help="Inspect collected datasets.", no_args_is_help=True)
 app.add_typer(dataset_app, name="dataset")
+evaluate_app = typer.Typer(help="Evaluate trained models.", no_args_is_help=True)
+app.add_typer(evaluate_app, name="evaluate")
 
 console = Console()
 errors = Console(stderr=True)
@@ -232,6 +234,48 @@ def finetune_command(
     source = load_checkpoint(checkpoint)
     datasets, prints = _datasets(data, int(source.config.get("n_future", 5)), int(source.config.get("action_dim", 2)))
     _report(finetune(checkpoint, datasets, out, steps=steps, lr=lr, batch_size=batch_size, fingerprint=prints), out)
+
+
+def _named(values: list[str], what: str) -> dict[str, Path]:
+    named = {}
+    for value in values:
+        name, sep, path = value.partition("=")
+        if not sep or not name or not path:
+            raise typer.BadParameter(f"{what} must be NAME=PATH, got {value!r}")
+        named[name] = Path(path)
+    return named
+
+
+@evaluate_app.command("prediction")
+@user_errors
+def evaluate_prediction_command(
+    model: list[str] = typer.Option(..., "--model", "-m", help="NAME=CHECKPOINT; repeat for each table row."),
+    data: list[str] = typer.Option(..., "--data", "-d", help="NAME=DATASET_DIR; repeat for each table column."),
+    out: Path = typer.Option(..., "--out", "-o", help="Folder for prediction.json, prediction.md and image grids."),
+    samples: int = typer.Option(3, min=1, help="Best of K sampled futures (1: prior mean)."),
+    split: str = typer.Option("all", help="Dataset split: all, train or val."),
+    max_sequences: int | None = typer.Option(None, min=1, help="Score at most this many sequences per dataset."),
+    device: str = typer.Option("cpu"),
+) -> None:
+    """World-pixel PSNR / SSIM of models on datasets (the paper's Table 1), best of K samples."""
+    from rac_core.data import SequenceDataset
+    from rac_core.eval.prediction import evaluate_prediction
+    from rac_core.training import load_checkpoint
+    from rac_core.world_models.learned import LearnedWorldModel
+
+    checkpoints = _named(model, "--model")
+    configs = {name: load_checkpoint(path).config for name, path in checkpoints.items()}
+    shapes = {(int(c.get("n_future", 5)), int(c.get("action_dim", 2))) for c in configs.values()}
+    if len(shapes) != 1:
+        raise ValueError(f"the models were trained on different (n_future, action_dim): {sorted(shapes)}")
+    ((n_future, action_dim),) = shapes
+    models = {name: LearnedWorldModel.from_checkpoint(path, device=device, sample=samples > 1) for name, path in checkpoints.items()}
+    datasets = {
+        name: SequenceDataset(path, n_past=1, n_future=n_future, action_dims=action_dim, split=split)
+        for name, path in _named(data, "--data").items()
+    }
+    results = evaluate_prediction(models, datasets, out, samples=samples, max_sequences=max_sequences, device=device)
+    console.print(results.to_markdown(), highlight=False, soft_wrap=True)
 
 
 @dataset_app.command("info")

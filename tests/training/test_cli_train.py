@@ -1,4 +1,4 @@
-"""`rac train` and `rac finetune` on a small collected dataset."""
+"""`rac train`, `rac finetune` and `rac evaluate prediction` on a small collected dataset."""
 
 from __future__ import annotations
 
@@ -29,6 +29,14 @@ def test_train_resume_and_finetune_from_the_cli(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["finetune", str(run / "checkpoint.pt"), "--data", str(data), "--out", str(tuned), "--steps", "1", "--batch-size", "2"])
     assert result.exit_code == 0, result.output
     assert "at step 1" in result.output
+
+    table = tmp_path / "table"
+    result = CliRunner().invoke(app, ["evaluate", "prediction", "--model", f"ra={run / 'checkpoint.pt'}",
+                                      "--model", f"ra_tuned={tuned / 'checkpoint.pt'}", "--data", f"synthetic={data}",
+                                      "--out", str(table), "--samples", "2", "--max-sequences", "4"])
+    assert result.exit_code == 0, result.output
+    assert "| ra | " in result.output and "| ra_tuned | " in result.output and "synthetic" in result.output
+    assert (table / "prediction.json").is_file() and (table / "prediction.md").is_file()
 
     result = CliRunner().invoke(app, ["train", "--data", str(tmp_path / "missing"), "--out", str(run)])
     assert result.exit_code == 1 and "error" in result.output

@@ -14,7 +14,7 @@ Pushing uses the first two entries (A = 2) at a fixed height.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Protocol, runtime_checkable
+from typing import Any, Callable, Protocol, runtime_checkable
 
 import torch
 
@@ -60,12 +60,16 @@ class Observation:
         depth: optional [V, H, W] float metres (camera z), used to refine robot masks.
         robot_masks: optional [V, H, W] bool robot pixels; the controller renders them from the
             robot state when absent.
+        sim_state: the simulator state the observation was taken in, when it comes from rac's
+            MuJoCo tabletop (:class:`rac_core.sim.env.SimState`); only the ground-truth
+            ``simulator`` world model reads it.
     """
 
     images: torch.Tensor
     robot_state: RobotState
     depth: torch.Tensor | None = None
     robot_masks: torch.Tensor | None = None
+    sim_state: Any | None = None
 
 
 @dataclass

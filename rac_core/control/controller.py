@@ -8,6 +8,7 @@ from dataclasses import dataclass, replace
 import torch
 
 from rac_core.camera import Camera
+from rac_core.config import ControllerConfig
 from rac_core.protocols import ActionBounds, Cost, Goal, Objective, Observation, Planner, RobotModel, WorldModel
 
 __all__ = ["Controller", "PlanStep"]
@@ -48,6 +49,7 @@ class Controller:
         planner: Planner,
         cameras: list[Camera],
         bounds: ActionBounds,
+        config: ControllerConfig | None = None,
     ) -> None:
         if not cameras:
             raise ValueError("a controller needs at least one camera")
@@ -57,6 +59,7 @@ class Controller:
         self.planner = planner
         self.cameras = cameras
         self.bounds = bounds
+        self.config = config  # what it was built from (None when assembled by hand)
 
     def reset(self) -> None:
         """Start a new episode (drops the planner's warm start)."""

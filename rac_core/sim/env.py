@@ -51,6 +51,7 @@ class EnvObservation:
         joints: [J] arm joint positions.
         gripper: gripper command in [0, 1].
         object_poses: [N, 7] object position + quaternion (w, x, y, z); for evaluation only.
+        sim_state: the full simulator state at this step (for ground-truth dynamics).
     """
 
     images: np.ndarray
@@ -61,16 +62,18 @@ class EnvObservation:
     joints: np.ndarray
     gripper: float
     object_poses: np.ndarray
+    sim_state: SimState | None = None
 
     def to_observation(self) -> Observation:
-        """The controller's view of this step (robot state and images only, no object poses)."""
+        """The controller's view of this step: robot state and images, no object poses (the simulator
+        state travels along for the ground-truth ``simulator`` world model only)."""
         state = RobotState(
             joint_positions=torch.from_numpy(self.joints.astype(np.float32)),
             ee_pose=torch.from_numpy(self.ee_pose.astype(np.float32)),
             gripper=torch.tensor(float(self.gripper)),
         )
         depth = None if self.depth is None else torch.from_numpy(self.depth)
-        return Observation(images=torch.from_numpy(self.images), robot_state=state, depth=depth)
+        return Observation(images=torch.from_numpy(self.images), robot_state=state, depth=depth, sim_state=self.sim_state)
 
 
 @dataclass(frozen=True)
@@ -364,6 +367,7 @@ class TabletopEnv:
             joints=joints.astype(np.float32),
             gripper=self.gripper,
             object_poses=self.object_poses().astype(np.float32),
+            sim_state=self.get_state(),
         )
 
     def render_world(self, object_poses: np.ndarray | None = None) -> np.ndarray:

@@ -111,9 +111,20 @@ class PickPlaceInstance:
 class PickPlaceTask:
     """Samples pick-and-place instances, sets them up, gives their three goals and measures success."""
 
+    name = "pick_place"
+
     def __init__(self, config: PickPlaceTaskConfig | None = None) -> None:
         self.config = config or PickPlaceTaskConfig()
         self._grasps: weakref.WeakKeyDictionary[TabletopEnv, Grasp] = weakref.WeakKeyDictionary()
+
+    @property
+    def steps(self) -> int:
+        """Actions per episode."""
+        return self.config.steps
+
+    def scene(self, base: SceneConfig | None = None) -> SceneConfig:
+        """``base`` (default scene) with the task's block and platform."""
+        return self.config.scene(base)
 
     def sample(self, seed: int) -> PickPlaceInstance:
         """The instance of ``seed`` (the same for every robot)."""

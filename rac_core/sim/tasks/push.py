@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from rac_core.protocols import Goal
 from rac_core.sim.env import EnvObservation, TabletopEnv
+from rac_core.sim.scene import SceneConfig
 from rac_core.sim.tasks.common import goal, with_others_parked
 
 __all__ = ["PushTaskConfig", "PushInstance", "PushTask"]
@@ -71,8 +72,19 @@ class PushInstance:
 class PushTask:
     """Samples push instances, sets them up in an environment, and measures success."""
 
+    name = "push"
+
     def __init__(self, config: PushTaskConfig | None = None) -> None:
         self.config = config or PushTaskConfig()
+
+    @property
+    def steps(self) -> int:
+        """Actions per episode."""
+        return self.config.steps
+
+    def scene(self, base: SceneConfig | None = None) -> SceneConfig:
+        """The scene pushing runs in: ``base`` (default scene) unchanged."""
+        return base or SceneConfig()
 
     def sample(self, seed: int, push_height: float) -> PushInstance:
         """The instance of ``seed`` for a robot pushing at ``push_height``."""
@@ -102,6 +114,14 @@ class PushTask:
     def goal(self, env: TabletopEnv, instance: PushInstance) -> Goal:
         """The object-only goal image (robot hidden) for ``instance``."""
         return goal(env, instance.object_goal)
+
+    def goals(self, env: TabletopEnv, instance: PushInstance) -> list[Goal]:
+        """The episode's goals: one."""
+        return [self.goal(env, instance)]
+
+    def goal_index(self, step: int) -> int:
+        """Which goal action ``step`` pursues: always the only one."""
+        return 0
 
     def distance(self, observation: EnvObservation, instance: PushInstance) -> float:
         """Distance (metres) of the first object's centre from its goal, in the table plane."""

@@ -1,0 +1,252 @@
+"""Closed-loop episodes of a controller on a tabletop task, with per-episode JSON and GIFs.
+
+Every controller evaluated on a task sees the same instances: instance ``i`` of a run with seed
+``S`` is sampled from seed ``S + i``, and the planner is reseeded at the start of each episode. An
+interrupted run resumes: episodes whose JSON is already written are loaded, not run again.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from rac_core.control.controller import Controller
+from rac_core.eval.stats import wilson_interval
+from rac_core.io import atomic_path, atomic_write_text
+from rac_core.protocols import Goal
+from rac_core.robot.spec import RobotSpec
+from rac_core.sim.env import EnvObservation, TabletopEnv
+from rac_core.sim.scene import SceneConfig
+from rac_core.sim.tasks import PickPlaceTask, PushTask
+
+__all__ = [
+    "TASKS",
+    "Task",
+    "EpisodeResult",
+    "EpisodeFrames",
+    "make_task",
+    "sample_instance",
+    "environment_for",
+    "run_episode",
+    "run_episodes",
+    "summarise",
+    "episode_gif_frames",
+]
+
+TASKS = {"push": PushTask, "pick_place": PickPlaceTask}
+
+
+class Task(Protocol):
+    """What the episode runner needs from a task (:class:`PushTask`, :class:`PickPlaceTask`)."""
+
+    name: str
+
+    @property
+    def steps(self) -> int: ...
+
+    def scene(self, base: SceneConfig | None = None) -> SceneConfig: ...
+
+    def reset(self, env: TabletopEnv, instance: object) -> EnvObservation: ...
+
+    def goals(self, env: TabletopEnv, instance: object) -> list[Goal]: ...
+
+    def goal_index(self, step: int) -> int: ...
+
+    def distance(self, observation: EnvObservation, instance: object) -> float: ...
+
+    def success(self, observation: EnvObservation, instance: object) -> bool: ...
+
+
+def make_task(name: str) -> Task:
+    """The task called ``name`` with its default geometry."""
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; known tasks: {sorted(TASKS)}")
+    return TASKS[name]()
+
+
+def sample_instance(task: Task, seed: int, robot: RobotSpec) -> object:
+    """Instance ``seed`` of ``task`` for ``robot`` (pushing happens at the robot's push height)."""
+    if isinstance(task, PushTask):
+        return task.sample(seed, robot.push_height)
+    return task.sample(seed)  # type: ignore[attr-defined]
+
+
+def environment_for(controller: Controller, task: Task, threads: int = 0) -> TabletopEnv:
+    """The tabletop with the controller's robot (and variant) seen through the controller's cameras."""
+    if controller.config is None:
+        raise ValueError("environment_for needs a controller from rac_core.build (it reads the config's cameras)")
+    base = SceneConfig(cameras=list(controller.config.cameras))
+    robot = controller.robot
+    return TabletopEnv(robot.spec, task.scene(base), getattr(robot, "variant", None), threads=threads)  # type: ignore[attr-defined]
+
+
+@dataclass
+class EpisodeResult:
+    """What one episode did (the JSON written per episode).
+
+    Attributes:
+        task: task name.
+        seed: the instance's seed.
+        robot: robot kind.
+        success: the task's success criterion at the end.
+        start_distance: object-to-goal distance before the first action, metres.
+        final_distance: the same after the last action.
+        distances: [T] distance after each action.
+        actions: [T, A] executed actions.
+        planning_seconds: [T] wall-clock planning time per action.
+        plan_costs: [T] objective value of each executed plan.
+        evaluations: [T] candidate sequences scored per action.
+    """
+
+    task: str
+    seed: int
+    robot: str
+    success: bool
+    start_distance: float
+    final_distance: float
+    distances: list[float] = field(default_factory=list)
+    actions: list[list[float]] = field(default_factory=list)
+    planning_seconds: list[float] = field(default_factory=list)
+    plan_costs: list[float] = field(default_factory=list)
+    evaluations: list[int] = field(default_factory=list)
+
+    @classmethod
+    def from_json(cls, path: Path) -> "EpisodeResult":
+        try:
+            return cls(**json.loads(path.read_text()))
+        except (json.JSONDecodeError, TypeError) as exc:
+            raise ValueError(f"{path}: not an episode result ({exc})") from exc
+
+
+@dataclass
+class EpisodeFrames:
+    """The pictures of one episode.
+
+    Attributes:
+        frames: [T + 1, V, H, W, 3] uint8 observations, the start included.
+        goals: [G, V, H, W, 3] uint8 goal images.
+        goal_index: [T + 1] which goal each frame was pursuing (the last frame: the last goal).
+    """
+
+    frames: np.ndarray
+    goals: np.ndarray
+    goal_index: list[int]
+
+
+def run_episode(controller: Controller, env: TabletopEnv, task: Task, instance: object) -> tuple[EpisodeResult, EpisodeFrames]:
+    """Run ``task.steps`` closed-loop MPC steps from ``instance`` and report what happened."""
+    controller.reset()
+    observation = task.reset(env, instance)
+    goals = task.goals(env, instance)
+    seed = int(getattr(instance, "seed", -1))
+    result = EpisodeResult(
+        task=task.name,
+        seed=seed,
+        robot=controller.robot.name,
+        success=False,
+        start_distance=task.distance(observation, instance),
+        final_distance=float("nan"),
+    )
+    frames, goal_index = [observation.images], []
+    for step in range(task.steps):
+        index = task.goal_index(step)
+        plan = controller.plan(observation.to_observation(), goals[index])
+        action = plan.action.detach().cpu().numpy().astype(np.float64)
+        observation = env.step(action)
+        frames.append(observation.images)
+        goal_index.append(index)
+        result.distances.append(task.distance(observation, instance))
+        result.actions.append(action.tolist())
+        result.planning_seconds.append(plan.seconds)
+        result.plan_costs.append(plan.cost)
+        result.evaluations.append(plan.evaluations)
+    goal_index.append(goal_index[-1] if goal_index else 0)
+    result.final_distance = task.distance(observation, instance)
+    result.success = bool(task.success(observation, instance))
+    pictures = EpisodeFrames(frames=np.stack(frames), goals=np.stack([g.images.numpy() for g in goals]), goal_index=goal_index)
+    return result, pictures
+
+
+def episode_gif_frames(pictures: EpisodeFrames, scale: int = 4, goal_alpha: float = 0.35) -> np.ndarray:
+    """GIF frames ``[T + 1, H * scale, 2 * W' * scale, 3]``: each observation with its goal blended in
+    (left) beside the goal image itself (right); views are placed side by side (W' = V * W)."""
+    frames = pictures.frames.astype(np.float32)  # [T+1, V, H, W, 3]
+    goals = pictures.goals[pictures.goal_index].astype(np.float32)
+    blended = (1 - goal_alpha) * frames + goal_alpha * goals
+    row = np.concatenate([blended, goals], axis=1)  # [T+1, 2V, H, W, 3]
+    tiles = np.concatenate(list(row.transpose(1, 0, 2, 3, 4)), axis=2)  # [T+1, H, 2V*W, 3]
+    tiles = tiles.round().clip(0, 255).astype(np.uint8)
+    return tiles.repeat(scale, axis=1).repeat(scale, axis=2)
+
+
+def write_gif(path: Path, frames: np.ndarray, fps: float = 3.0) -> None:
+    """Write ``frames [T, H, W, 3]`` uint8 as a looping GIF, atomically."""
+    import imageio.v3 as iio
+
+    with atomic_path(path) as tmp:
+        iio.imwrite(tmp, frames, extension=".gif", duration=1000 / fps, loop=0)
+
+
+def run_episodes(
+    controller: Controller,
+    env: TabletopEnv,
+    task: Task,
+    episodes: int,
+    seed: int = 0,
+    out: Path | None = None,
+    gifs: bool = True,
+    progress: bool = True,
+    label: str = "episodes",
+) -> list[EpisodeResult]:
+    """Run ``episodes`` episodes on instances ``seed, seed + 1, ...``; with ``out``, write
+    ``out/episode-<seed>.json`` (+ ``.gif``) per episode and ``out/summary.json``, and skip
+    episodes already written there."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {episodes}")
+    results: list[EpisodeResult] = []
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
+    with Progress(*columns, disable=not progress, transient=False) as bar:
+        job = bar.add_task(label, total=episodes)
+        for i in range(episodes):
+            instance_seed = seed + i
+            path = out / f"episode-{instance_seed:05d}.json" if out is not None else None
+            if path is not None and path.is_file():
+                results.append(EpisodeResult.from_json(path))
+            else:
+                result, pictures = run_episode(controller, env, task, sample_instance(task, instance_seed, controller.robot.spec))  # type: ignore[attr-defined]
+                if path is not None:
+                    if gifs:
+                        write_gif(path.with_suffix(".gif"), episode_gif_frames(pictures))
+                    atomic_write_text(path, json.dumps(asdict(result), indent=1))
+                results.append(result)
+            successes = sum(r.success for r in results)
+            bar.update(job, advance=1, description=f"{label}: {successes}/{len(results)} succeeded")
+    if out is not None:
+        atomic_write_text(out / "summary.json", json.dumps(summarise(results), indent=1))
+    return results
+
+
+def summarise(results: list[EpisodeResult]) -> dict:
+    """Success rate with its 95% Wilson interval, distances (metres) and planning time per action."""
+    if not results:
+        raise ValueError("no episode results to summarise")
+    successes = sum(r.success for r in results)
+    low, high = wilson_interval(successes, len(results))
+    final = np.array([r.final_distance for r in results])
+    seconds = np.array([s for r in results for s in r.planning_seconds] or [float("nan")])
+    return {
+        "episodes": len(results),
+        "successes": successes,
+        "success_rate": successes / len(results),
+        "success_ci95": [low, high],
+        "final_distance_mean": float(final.mean()),
+        "final_distance_median": float(np.median(final)),
+        "start_distance_mean": float(np.mean([r.start_distance for r in results])),
+        "planning_seconds_per_action": float(seconds.mean()),
+    }

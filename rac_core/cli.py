@@ -22,6 +22,8 @@ dataset_app = typer.Typer(help="Inspect collected datasets.", no_args_is_help=Tr
 app.add_typer(dataset_app, name="dataset")
 evaluate_app = typer.Typer(help="Evaluate trained models.", no_args_is_help=True)
 app.add_typer(evaluate_app, name="evaluate")
+experiment_app = typer.Typer(help="Run the paper's experiments and write their reports.", no_args_is_help=True)
+app.add_typer(experiment_app, name="experiment")
 
 console = Console()
 errors = Console(stderr=True)
@@ -276,6 +278,35 @@ def evaluate_prediction_command(
     }
     results = evaluate_prediction(models, datasets, out, samples=samples, max_sequences=max_sequences, device=device)
     console.print(results.to_markdown(), highlight=False, soft_wrap=True)
+
+
+@app.command("control")
+@user_errors
+def control_command(
+    config: Path = typer.Option(..., "--config", "-c", help="Controller YAML (robot, world model, cost, planner, cameras)."),
+    task: str = typer.Option("push", help="Task: push or pick_place."),
+    episodes: int = typer.Option(10, min=1, help="Number of episodes (instances seed, seed + 1, ...)."),
+    seed: int = typer.Option(0, help="Seed of the first task instance."),
+    out: Path = typer.Option(Path("runs/control"), "--out", "-o", help="Folder for episode JSON, GIFs and summary.json."),
+    gifs: bool = typer.Option(True, "--gifs/--no-gifs", help="Write a GIF per episode with the goal overlaid."),
+) -> None:
+    """Run closed-loop visual MPC episodes in the MuJoCo tabletop (resumes finished episodes)."""
+    import rac_core
+    from rac_core.control.episodes import environment_for, make_task, run_episodes, summarise
+
+    controller = rac_core.build(config)
+    chosen = make_task(task)
+    env = environment_for(controller, chosen)
+    results = run_episodes(controller, env, chosen, episodes, seed=seed, out=out, gifs=gifs, label=task)
+    summary = summarise(results)
+    low, high = summary["success_ci95"]
+    console.print(
+        f"{out}: {summary['successes']}/{summary['episodes']} succeeded ({summary['success_rate']:.0%}, 95% CI "
+        f"{low:.0%}-{high:.0%}); final distance mean {100 * summary['final_distance_mean']:.1f} cm; "
+        f"{summary['planning_seconds_per_action']:.2f} s planning per action",
+        highlight=False,
+        soft_wrap=True,
+    )
 
 
 @dataset_app.command("info")

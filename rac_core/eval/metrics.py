@@ -80,12 +80,25 @@ def _gaussian_kernel(device: torch.device) -> torch.Tensor:
     return kernel / kernel.sum()
 
 
+def _band(size: int, kernel: torch.Tensor) -> torch.Tensor:
+    """[size, size] matrix applying the symmetric 1-D ``kernel`` with zeros outside the image."""
+    radius = kernel.numel() // 2
+    index = torch.arange(size, device=kernel.device)
+    offset = index[None, :] - index[:, None]
+    inside = offset.abs() <= radius
+    band = torch.zeros(size, size, dtype=kernel.dtype, device=kernel.device)
+    band[inside] = kernel[(offset + radius)[inside]]
+    return band
+
+
 def _blur(x: torch.Tensor, kernel: torch.Tensor) -> torch.Tensor:
-    """Separable Gaussian filter of [N, C, H, W] with zeros outside the image."""
-    channels = x.shape[1]
-    k = kernel.numel()
-    x = F.conv2d(x, kernel.view(1, 1, 1, k).expand(channels, 1, 1, k), padding=(0, k // 2), groups=channels)
-    return F.conv2d(x, kernel.view(1, 1, k, 1).expand(channels, 1, k, 1), padding=(k // 2, 0), groups=channels)
+    """Separable Gaussian filter of [..., H, W] with zeros outside the image.
+
+    Two matrix products with banded matrices: on CPU float64 they are ~10x faster than grouped
+    convolutions, which have no fast float64 kernel.
+    """
+    height, width = x.shape[-2:]
+    return _band(height, kernel) @ (x @ _band(width, kernel))
 
 
 def ssim_map(prediction: torch.Tensor, target: torch.Tensor, robot_mask: torch.Tensor | None = None) -> torch.Tensor:
@@ -101,16 +114,13 @@ def ssim_map(prediction: torch.Tensor, target: torch.Tensor, robot_mask: torch.T
     x = prediction.double().reshape(-1, 3, height, width)
     y = target.double().reshape(-1, 3, height, width)
     weight = _world(robot_mask, prediction).reshape(-1, 1, height, width)
-    kernel = _gaussian_kernel(x.device)
-    norm = _blur(weight, kernel).clamp_min(1e-12)
-
-    def local_mean(v: torch.Tensor) -> torch.Tensor:
-        return _blur(v * weight, kernel) / norm
-
-    mu_x, mu_y = local_mean(x), local_mean(y)
-    var_x = local_mean(x * x) - mu_x**2
-    var_y = local_mean(y * y) - mu_y**2
-    cov = local_mean(x * y) - mu_x * mu_y
+    moments = torch.cat([weight, x * weight, y * weight, x * x * weight, y * y * weight, x * y * weight], dim=1)
+    blurred = _blur(moments, _gaussian_kernel(x.device))  # one pass over all 16 moment channels
+    norm = blurred[:, :1].clamp_min(1e-12)
+    mu_x, mu_y, xx, yy, xy = (blurred[:, 1 + 3 * i : 4 + 3 * i] / norm for i in range(5))
+    var_x = xx - mu_x**2
+    var_y = yy - mu_y**2
+    cov = xy - mu_x * mu_y
     value = ((2 * mu_x * mu_y + _C1) * (2 * cov + _C2)) / ((mu_x**2 + mu_y**2 + _C1) * (var_x + var_y + _C2))
     return value.mean(1).reshape(*lead, height, width)
 

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 # Tiny models run fastest on one thread, and stay fast when other jobs share the cores.
-_ONE_THREAD_DIRS = ("training", "world_models")
+_ONE_THREAD_DIRS = ("training", "world_models", "experiments")
 
 
 @pytest.fixture()

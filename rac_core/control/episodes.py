@@ -35,6 +35,9 @@ __all__ = [
     "run_episodes",
     "summarise",
     "episode_gif_frames",
+    "write_gif",
+    "save_frames",
+    "load_frames",
 ]
 
 TASKS = {"push": PushTask, "pick_place": PickPlaceTask}
@@ -191,6 +194,19 @@ def write_gif(path: Path, frames: np.ndarray, fps: float = 3.0) -> None:
         iio.imwrite(tmp, frames, extension=".gif", duration=1000 / fps, loop=0)
 
 
+def save_frames(path: Path, pictures: EpisodeFrames) -> None:
+    """Keep an episode's frames and goals (compressed ``.npz``) for reports."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, frames=pictures.frames, goals=pictures.goals, goal_index=np.asarray(pictures.goal_index))
+
+
+def load_frames(path: Path) -> EpisodeFrames:
+    """The :class:`EpisodeFrames` written by :func:`save_frames`."""
+    with np.load(path) as data:
+        return EpisodeFrames(frames=data["frames"], goals=data["goals"], goal_index=data["goal_index"].tolist())
+
+
 def run_episodes(
     controller: Controller,
     env: TabletopEnv,
@@ -203,7 +219,7 @@ def run_episodes(
     label: str = "episodes",
 ) -> list[EpisodeResult]:
     """Run ``episodes`` episodes on instances ``seed, seed + 1, ...``; with ``out``, write
-    ``out/episode-<seed>.json`` (+ ``.gif``) per episode and ``out/summary.json``, and skip
+    ``out/episode-<seed>.json`` (+ ``.gif`` and the frames as ``.npz``) per episode and ``out/summary.json``, and skip
     episodes already written there."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -223,7 +239,8 @@ def run_episodes(
                 if path is not None:
                     if gifs:
                         write_gif(path.with_suffix(".gif"), episode_gif_frames(pictures))
-                    atomic_write_text(path, json.dumps(asdict(result), indent=1))
+                        save_frames(path.with_suffix(".npz"), pictures)
+                    atomic_write_text(path, json.dumps(asdict(result), indent=1))  # last: marks the episode done
                 results.append(result)
             successes = sum(r.success for r in results)
             bar.update(job, advance=1, description=f"{label}: {successes}/{len(results)} succeeded")

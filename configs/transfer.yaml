@@ -1,0 +1,26 @@
+# rac experiment transfer: the paper's transfer tables at a scale a 2-core CPU runs in about two hours.
+# Stages are cached in runs/stages: the demo's data, models and episodes are reused here.
+# On a GPU: rac experiment transfer --preset paper --device cuda (and raise train.steps).
+seed: 0
+source: [so101]                 # world models are trained on SO-101 data only
+targets: [franka, ur5]          # zero-shot: evaluation data and control, never training
+models: [vf, vf_state, ra]      # Table 1 rows
+collect: {episodes: 600, eval_episodes: 20, length: 30}
+train: {preset: cpu, steps: 3000, batch_size: 16, lr: 0.001, schedule_k: 300}
+samples: 3                      # best of 3 sampled futures
+variants:                       # appendix: appearance and morphology changes of the source robot
+  - {name: so101-recoloured, robot: so101, variant: {name: recoloured, colour: [0.15, 0.25, 0.8, 1.0]}}
+  - {name: so101-long-forearm, robot: so101, variant: {name: long_forearm, link_scale: {lower_arm_link: 1.2}}}
+mixes: [[so101, ur5]]           # Table 3: multi-robot pretraining, zero-shot to the Franka
+finetune: {episodes: 200, steps: 1000, robots: [franka]}   # Table 3: few-shot fine-tuning
+control:                        # Table 2: zero-shot Franka push, the same instances for every controller
+  robots: [franka]
+  task: push
+  episodes: 10
+  steps: 10
+  controllers:
+    - {world_model: vf_state, cost: pixel}
+    - {world_model: ra, cost: pixel}
+    - {world_model: vf_state, cost: ra}
+    - {world_model: ra, cost: ra}
+  planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5}

@@ -1,0 +1,53 @@
+"""Running an experiment into ``runs/``: stages in ``runs/stages`` (shared, reused), the report of
+each run in ``runs/<timestamp>/``, one line per figure appended to ``runs/RESULTS.md``."""
+
+from __future__ import annotations
+
+import time
+from datetime import datetime
+from pathlib import Path
+
+import yaml
+from rich.console import Console
+
+from rac_core.experiments.transfer import TransferConfig, run_transfer
+from rac_core.experiments.transfer_report import summary_lines, write_transfer_report
+from rac_core.io import atomic_write_text
+
+__all__ = ["run_experiment", "load_transfer_config"]
+
+
+def load_transfer_config(path: Path | None, **overrides: object) -> TransferConfig:
+    """A :class:`TransferConfig` from a YAML file (or the defaults) with top-level overrides."""
+    fields: dict = {}
+    if path is not None:
+        if not path.is_file():
+            raise FileNotFoundError(f"experiment config not found: {path}")
+        fields = yaml.safe_load(path.read_text()) or {}
+        if not isinstance(fields, dict):
+            raise ValueError(f"{path}: an experiment config is a mapping of fields, got {type(fields).__name__}")
+    fields.update({k: v for k, v in overrides.items() if v is not None})
+    return TransferConfig.model_validate(fields)
+
+
+def _append(path: Path, lines: list[str]) -> None:
+    """Add ``lines`` to the runs' results file (rewritten atomically, earlier lines kept)."""
+    before = path.read_text() if path.is_file() else "# Experiment results (one line per figure)\n\n"
+    atomic_write_text(path, before + "\n".join(lines) + "\n")
+
+
+def run_experiment(config: TransferConfig, runs: Path, title: str, console: Console | None = None) -> Path:
+    """Run ``config`` (reusing finished stages under ``runs/stages``) and write its report into a new
+    ``runs/<timestamp>/``; returns that folder."""
+    console = console or Console()
+    start = time.perf_counter()
+    results = run_transfer(config, runs / "stages", console)
+    folder = runs / datetime.now().strftime("%Y%m%d-%H%M%S")
+    while folder.exists():  # two runs within a second
+        folder = folder.with_name(folder.name + "-1")
+    folder.mkdir(parents=True)
+    atomic_write_text(folder / "config.yaml", yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False))
+    md, html = write_transfer_report(results, folder, title, (time.perf_counter() - start) / 60)
+    _append(runs / "RESULTS.md", summary_lines(results, title))
+    console.print(f"report: {md} and {html}", highlight=False, soft_wrap=True)
+    return folder

@@ -1,0 +1,408 @@
+"""Robot transfer, end to end: collect on the source robot(s), train world models, predict and
+control zero-shot on target robots, report.
+
+Stages (each cached by :class:`~rac_core.experiments.stages.StageRunner`):
+
+1. ``collect-<robot>-train`` random-policy episodes of every source robot (and of each
+   ``mixes`` robot), ``collect-<robot>-eval`` held-out episodes of every robot evaluated, and
+   ``collect-<variant>-eval`` for appearance / morphology variants;
+2. ``train-<model>`` one world model per kind (``ra``, ``vf``, ``vf_state``) on the source data,
+   plus ``train-<kind>@<robots>`` multi-robot pretraining and ``finetune-<kind>-<target>``
+   few-shot fine-tuning when asked for;
+3. ``predict`` the prediction table (world-pixel PSNR / SSIM, best of K) of every model on every
+   evaluation dataset (the paper's Table 1);
+4. ``control-<target>-<world model>-<cost>`` closed-loop push episodes of every controller on
+   every target robot, on the same task instances (the paper's Table 2);
+5. the report (:mod:`rac_core.experiments.transfer_report`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from rich.console import Console
+
+from rac_core.experiments.stages import Stage, StageRunner
+
+__all__ = [
+    "CollectSettings",
+    "TrainSettings",
+    "ControllerChoice",
+    "ControlSettings",
+    "VariantColumn",
+    "FinetuneSettings",
+    "TransferConfig",
+    "TransferResults",
+    "run_transfer",
+    "MODEL_LABELS",
+    "COST_LABELS",
+]
+
+MODEL_LABELS = {"ra": "RA", "vf": "VF", "vf_state": "VF+State", "simulator": "Simulator"}
+COST_LABELS = {"ra": "RA", "pixel": "Pixel"}
+_EVAL_SEED_OFFSET = 1_000_000  # held-out episodes never share a seed with training episodes
+
+
+class _Settings(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class CollectSettings(_Settings):
+    """Random-policy data.
+
+    Attributes:
+        episodes: training episodes per robot.
+        eval_episodes: held-out episodes per evaluated robot (never trained on).
+        length: frames per episode.
+        workers: collection processes.
+    """
+
+    episodes: int = Field(600, ge=1)
+    eval_episodes: int = Field(20, ge=1)
+    length: int = Field(30, ge=7)
+    workers: int = Field(2, ge=1)
+
+
+class TrainSettings(_Settings):
+    """World-model training (see :class:`rac_core.training.TrainConfig` for every field).
+
+    The defaults fit a 2-core CPU: the ``cpu`` preset, a higher learning rate than the paper's
+    3e-4 and a scheduled-sampling constant in the hundreds so multi-step training starts within
+    a few thousand steps (the paper's k = 4000 suits its 150k-step runs).
+
+    Attributes:
+        preset: ``cpu`` or ``paper``.
+        steps: optimizer steps per model.
+        batch_size: samples per step.
+        lr: Adam learning rate.
+        schedule_k: scheduled-sampling constant.
+        device: ``cpu`` or ``cuda``.
+        extra: any further :class:`~rac_core.training.TrainConfig` fields.
+    """
+
+    preset: str = "cpu"
+    steps: int = Field(3000, ge=1)
+    batch_size: int = Field(16, ge=1)
+    lr: float = Field(1e-3, gt=0)
+    schedule_k: float = Field(300.0, gt=0)
+    device: str = "cpu"
+    extra: dict[str, Any] = Field(default_factory=dict)
+
+
+class ControllerChoice(_Settings):
+    """One controller: a world model trained on the source robot(s) and a planning cost.
+
+    Attributes:
+        world_model: ``ra``, ``vf``, ``vf_state`` (trained here) or ``simulator`` (ground truth).
+        cost: cost kind, ``ra`` (world pixels only) or ``pixel``.
+    """
+
+    world_model: str
+    cost: str
+
+    @property
+    def label(self) -> str:
+        return f"{MODEL_LABELS.get(self.world_model, self.world_model)}/{COST_LABELS.get(self.cost, self.cost)}"
+
+
+def _default_controllers() -> list[ControllerChoice]:
+    return [ControllerChoice(world_model="ra", cost="ra"), ControllerChoice(world_model="vf_state", cost="pixel")]
+
+
+def _default_planner() -> dict[str, Any]:
+    # The paper's zero-shot Franka budget: 100 sequences of 5 actions, top 10, 3 iterations.
+    return {"kind": "cem", "samples": 100, "elites": 10, "iterations": 3, "horizon": 5}
+
+
+class ControlSettings(_Settings):
+    """Zero-shot control on the target robots.
+
+    Attributes:
+        task: ``push``.
+        episodes: episodes per controller and robot (instances ``seed``, ``seed + 1``, ...).
+        steps: actions per episode (the paper's push: 10).
+        controllers: the controllers compared.
+        planner: planner config (any planner kind and its fields).
+        action_low, action_high: bounds of one (dx, dy) action, metres.
+        gifs: write a GIF per episode.
+        robots: the targets controlled (default: every target).
+    """
+
+    task: str = "push"
+    episodes: int = Field(10, ge=1)
+    steps: int = Field(10, ge=1)
+    controllers: list[ControllerChoice] = Field(default_factory=_default_controllers, min_length=1)
+    planner: dict[str, Any] = Field(default_factory=_default_planner)
+    action_low: tuple[float, float] = (-0.03, -0.03)
+    action_high: tuple[float, float] = (0.03, 0.03)
+    gifs: bool = True
+    robots: list[str] | None = None
+
+    @field_validator("task")
+    @classmethod
+    def _push_only(cls, task: str) -> str:
+        if task != "push":
+            raise ValueError(f"zero-shot control runs the push task (2-D actions); got {task!r}")
+        return task
+
+
+class VariantColumn(_Settings):
+    """An extra evaluation dataset: a robot with a colour or link-length change.
+
+    Attributes:
+        name: column name, e.g. ``so101-colour``.
+        robot: robot kind.
+        variant: variant fields (``colour``, ``link_scale``, see :class:`rac_core.robot.arm.VariantConfig`).
+    """
+
+    name: str = Field(pattern=r"^[A-Za-z0-9_.+-]+$")
+    robot: str
+    variant: dict[str, Any]
+
+
+class FinetuneSettings(_Settings):
+    """Few-shot transfer: fine-tune each source model on a few target-robot episodes.
+
+    Attributes:
+        episodes: target-robot training episodes.
+        steps: fine-tuning steps (lr 1e-4, batch 10 as in the paper).
+        robots: the targets fine-tuned on (default: every target).
+    """
+
+    episodes: int = Field(200, ge=1)
+    steps: int = Field(1000, ge=1)
+    robots: list[str] | None = None
+
+
+class TransferConfig(_Settings):
+    """The whole experiment.
+
+    Attributes:
+        seed: seeds collection, training, planning and the task instances.
+        source: robots whose data train the world models.
+        targets: robots the models transfer to zero-shot (evaluation data and control only).
+        models: world-model kinds trained on the source data.
+        collect, train: data and training settings.
+        samples: best of K sampled futures in the prediction table.
+        variants: extra evaluation columns with changed robots.
+        mixes: multi-robot pretraining sets, e.g. ``[[so101, ur5]]``; each trains every model kind.
+        finetune: few-shot fine-tuning on each target (None: skip).
+        control: zero-shot control (None: prediction only).
+    """
+
+    seed: int = 0
+    source: list[str] = Field(default_factory=lambda: ["so101"], min_length=1)
+    targets: list[str] = Field(default_factory=lambda: ["franka"])
+    models: list[str] = Field(default_factory=lambda: ["ra", "vf_state"], min_length=1)
+    collect: CollectSettings = Field(default_factory=CollectSettings)
+    train: TrainSettings = Field(default_factory=TrainSettings)
+    samples: int = Field(3, ge=1)
+    variants: list[VariantColumn] = Field(default_factory=list)
+    mixes: list[list[str]] = Field(default_factory=list)
+    finetune: FinetuneSettings | None = None
+    control: ControlSettings | None = Field(default_factory=ControlSettings)
+
+    @field_validator("models")
+    @classmethod
+    def _known_models(cls, models: list[str]) -> list[str]:
+        unknown = sorted(set(models) - {"ra", "vf", "vf_state"})
+        if unknown:
+            raise ValueError(f"models must be among ra, vf, vf_state; got {unknown}")
+        return models
+
+    @model_validator(mode="after")
+    def _controllers_use_trained_models(self) -> "TransferConfig":
+        for section in (self.control, self.finetune):
+            extra = sorted(set((section.robots if section else None) or []) - set(self.targets))
+            if extra:
+                raise ValueError(f"{type(section).__name__.removesuffix('Settings').lower()}.robots {extra} are not among the targets {self.targets}")
+        if self.control is not None:
+            missing = sorted({c.world_model for c in self.control.controllers} - set(self.models) - {"simulator"})
+            if missing:
+                raise ValueError(f"control uses world models {missing} that are not in models {self.models}")
+        return self
+
+
+class TransferResults(BaseModel):
+    """What the experiment produced (``results.json`` of the run).
+
+    Attributes:
+        config: the config it ran.
+        prediction: :meth:`rac_core.eval.PredictionResults.to_dict` of the prediction table.
+        prediction_folder: where the prediction table's grids are.
+        control: one row per (target, controller): summary of :func:`rac_core.control.episodes.summarise`
+            plus ``robot``, ``controller``, ``folder``.
+        models: model name -> checkpoint path.
+        stages: the stages of the run (reused or run, minutes).
+    """
+
+    config: TransferConfig
+    prediction: dict[str, Any]
+    prediction_folder: str
+    control: list[dict[str, Any]]
+    models: dict[str, str]
+    stages: list[dict[str, Any]]
+
+
+def run_transfer(config: TransferConfig, stages_root: Path, console: Console | None = None) -> TransferResults:
+    """Run (or reuse) every stage of ``config`` under ``stages_root`` and return the results."""
+    runner = StageRunner(stages_root, console)
+    evaluated = _unique([*config.source, *config.targets])
+    train_data = {robot: _collect(runner, config, robot, None, "train") for robot in _unique([*config.source, *_flat(config.mixes)])}
+    eval_data = {robot: _collect(runner, config, robot, None, "eval") for robot in evaluated}
+    for column in config.variants:
+        eval_data[column.name] = _collect(runner, config, column.robot, column, "eval")
+
+    models: dict[str, Stage] = {}
+    for kind in config.models:
+        models[MODEL_LABELS[kind]] = _train(runner, config, kind, [train_data[r] for r in config.source], "+".join(config.source))
+        for mix in config.mixes:
+            models[f"{MODEL_LABELS[kind]} ({'+'.join(mix)})"] = _train(runner, config, kind, [train_data[r] for r in mix], "+".join(mix))
+    if config.finetune is not None:
+        for target in config.finetune.robots or config.targets:
+            shots = _collect(runner, config, target, None, "train", episodes=config.finetune.episodes)
+            for kind in config.models:
+                name = f"{MODEL_LABELS[kind]} (+{config.finetune.episodes} {target})"
+                models[name] = _finetune(runner, config, models[MODEL_LABELS[kind]], shots, target)
+
+    predict = _predict(runner, config, models, eval_data)
+    control = []
+    if config.control is not None:
+        for target in config.control.robots or config.targets:
+            for choice in config.control.controllers:
+                checkpoint = None if choice.world_model == "simulator" else models[MODEL_LABELS[choice.world_model]]
+                stage = _control(runner, config, target, choice, checkpoint)
+                control.append({"robot": target, "controller": choice.label, "folder": str(stage.folder), **stage.result})
+    return TransferResults(
+        config=config,
+        prediction=predict.result,
+        prediction_folder=str(predict.folder),
+        control=control,
+        models={name: stage.result["checkpoint"] for name, stage in models.items()},
+        stages=runner.summary(),
+    )
+
+
+# ---------------------------------------------------------------------------------------- stages
+def _collect(runner: StageRunner, config: TransferConfig, robot: str, column: VariantColumn | None, split: str, episodes: int | None = None) -> Stage:
+    c = config.collect
+    count = episodes or (c.episodes if split == "train" else c.eval_episodes)
+    seed = config.seed + (0 if split == "train" else _EVAL_SEED_OFFSET) + (2 * _EVAL_SEED_OFFSET if episodes else 0)
+    variant = column.variant if column else None
+    settings = {"robot": robot, "variant": variant, "episodes": count, "length": c.length, "seed": seed}
+
+    def collect_episodes(folder: Path) -> dict:
+        from rac_core.data import collect
+        from rac_core.robot.arm import registered_spec
+        from rac_core.sim.collection import RandomEpisodes, RandomPolicyConfig
+
+        spec, robot_variant = registered_spec(robot, variant)
+        maker = RandomEpisodes(spec, policy=RandomPolicyConfig(length=c.length), variant=robot_variant)
+        result = collect(maker, count, folder, workers=c.workers, seed=seed)
+        return {"episodes": result.episodes, "frames": result.frames}
+
+    name = column.name if column else robot
+    return runner.run(f"collect-{name}-{split}" + (f"{count}" if episodes else ""), settings, collect_episodes)
+
+
+def _training_datasets(stages: list[Stage], action_dim: int, n_future: int = 5) -> tuple[list, dict[str, str]]:
+    from rac_core.data import SequenceDataset, fingerprint
+
+    folders = [s.folder for s in stages]
+    datasets = [SequenceDataset(f, n_past=1, n_future=n_future, action_dims=action_dim, split="train") for f in folders]
+    return datasets, {str(f): fingerprint(f) for f in folders}
+
+
+def _train(runner: StageRunner, config: TransferConfig, kind: str, data: list[Stage], robots: str) -> Stage:
+    t = config.train
+    settings = {"kind": kind, "preset": t.preset, "steps": t.steps, "batch_size": t.batch_size, "lr": t.lr,
+                "schedule_k": t.schedule_k, "device": t.device, "seed": config.seed, "action_dim": 2, **t.extra}
+
+    def train_model(folder: Path) -> dict:
+        from rac_core.training import TrainConfig, train
+
+        train_config = TrainConfig.model_validate(settings)
+        datasets, prints = _training_datasets(data, train_config.action_dim, train_config.n_future)
+        result = train(train_config, datasets, folder, fingerprint=prints)
+        return {"checkpoint": str(result.checkpoint), "loss": result.loss, "samples_per_s": result.samples_per_s}
+
+    return runner.run(f"train-{kind}@{robots}", settings, train_model, data)
+
+
+def _finetune(runner: StageRunner, config: TransferConfig, source: Stage, shots: Stage, target: str) -> Stage:
+    assert config.finetune is not None
+    settings = {"steps": config.finetune.steps, "lr": 1e-4, "batch_size": 10}
+
+    def finetune_model(folder: Path) -> dict:
+        from rac_core.training import finetune
+
+        datasets, prints = _training_datasets([shots], action_dim=2)
+        result = finetune(Path(source.result["checkpoint"]), datasets, folder, fingerprint=prints, **settings)
+        return {"checkpoint": str(result.checkpoint), "loss": result.loss, "samples_per_s": result.samples_per_s}
+
+    return runner.run(f"finetune-{source.name.removeprefix('train-')}-{target}", settings, finetune_model, [source, shots])
+
+
+def _predict(runner: StageRunner, config: TransferConfig, models: dict[str, Stage], data: dict[str, Stage]) -> Stage:
+    settings = {"samples": config.samples, "models": list(models), "columns": list(data), "seed": config.seed}
+
+    def predict(folder: Path) -> dict:
+        from rac_core.data import SequenceDataset
+        from rac_core.eval.prediction import evaluate_prediction
+        from rac_core.world_models.learned import LearnedWorldModel
+
+        predictors = {
+            name: LearnedWorldModel.from_checkpoint(stage.result["checkpoint"], device=config.train.device, sample=config.samples > 1)
+            for name, stage in models.items()
+        }
+        datasets = {name: SequenceDataset(stage.folder, n_past=1, n_future=5, action_dims=2, split="all") for name, stage in data.items()}
+        results = evaluate_prediction(predictors, datasets, folder, samples=config.samples, seed=config.seed, device=config.train.device)
+        return results.to_dict()
+
+    return runner.run("predict", settings, predict, [*models.values(), *data.values()])
+
+
+def _control(runner: StageRunner, config: TransferConfig, target: str, choice: ControllerChoice, model: Stage | None) -> Stage:
+    from rac_core.sim.scene import FRONT_VIEW
+
+    control = config.control
+    assert control is not None
+    world_model: dict[str, Any] = {"kind": choice.world_model, "action_dim": 2}
+    if model is not None:
+        world_model["checkpoint"] = model.result["checkpoint"]
+    controller = {
+        "robot": {"kind": target},
+        "world_model": world_model,
+        "cost": {"kind": choice.cost},
+        "planner": control.planner,
+        "cameras": [FRONT_VIEW.model_dump(mode="json")],
+        "action": {"low": list(control.action_low), "high": list(control.action_high)},
+        "device": config.train.device,
+        "seed": config.seed,
+    }
+    settings = {"controller": controller, "task": control.task, "steps": control.steps, "episodes": control.episodes, "seed": config.seed}
+
+    def run_control(folder: Path) -> dict:
+        import rac_core
+        from rac_core.control.episodes import environment_for, run_episodes, summarise
+        from rac_core.sim.tasks import PushTask, PushTaskConfig
+
+        built = rac_core.build(controller)
+        task = PushTask(PushTaskConfig(steps=control.steps))
+        env = environment_for(built, task)
+        results = run_episodes(built, env, task, control.episodes, seed=config.seed, out=folder, gifs=control.gifs, label=f"{target} {choice.label}")
+        env.close()
+        return summarise(results)
+
+    inputs = [model] if model is not None else []
+    return runner.run(f"control-{target}-{choice.world_model}-{choice.cost}", settings, run_control, inputs)
+
+
+def _unique(items: list[str]) -> list[str]:
+    return list(dict.fromkeys(items))
+
+
+def _flat(groups: list[list[str]]) -> list[str]:
+    return [item for group in groups for item in group]

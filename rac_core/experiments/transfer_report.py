@@ -1,0 +1,156 @@
+"""The transfer experiment's report: success table, prediction table, episode frames and GIFs,
+predicted-vs-true rollouts (Markdown + self-contained HTML via :class:`rac_core.eval.report.Report`)."""
+
+from __future__ import annotations
+
+import json
+import platform
+import subprocess
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from rac_core.eval.report import Report
+from rac_core.experiments.transfer import TransferResults
+
+__all__ = ["write_transfer_report", "summary_lines", "success_rows", "prediction_rows", "machine_line"]
+
+_METRIC_LABELS = {"world_psnr": "world PSNR (dB)", "world_ssim": "world SSIM", "zeroed_psnr": "PSNR, robot zeroed (paper's variant, dB)"}
+_EXAMPLES = 2  # episodes shown per controller
+
+
+def machine_line() -> str:
+    """``<date> · <commit> · <cpu count>-core <machine> · torch <version>`` for result records."""
+    import os
+
+    import torch
+
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True, cwd=Path(__file__).parent
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = "unknown commit"
+    device = torch.cuda.get_device_name(0) if torch.cuda.is_available() else f"{os.cpu_count()}-core {platform.machine()} CPU"
+    return f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC · {commit} · {device} · torch {torch.__version__}"
+
+
+def success_rows(results: TransferResults) -> list[list[str]]:
+    """Rows of the control table: controller, robot, successes, rate [95% CI], final distance, seconds."""
+    rows = []
+    for row in results.control:
+        low, high = row["success_ci95"]
+        rows.append([
+            row["controller"],
+            row["robot"],
+            f"{row['successes']}/{row['episodes']}",
+            f"{row['success_rate']:.0%} [{low:.0%}, {high:.0%}]",
+            f"{100 * row['final_distance_mean']:.1f} (from {100 * row['start_distance_mean']:.1f})",
+            f"{row['planning_seconds_per_action']:.1f}",
+        ])
+    return rows
+
+
+SUCCESS_HEADER = ["controller (model/cost)", "robot", "successes", "rate [95% CI]", "final distance, cm (start)", "planning s/action"]
+
+
+def prediction_rows(results: TransferResults, metric: str) -> tuple[list[str], list[list[str]]]:
+    """Header and rows (model x evaluation dataset, mean ± std) of one prediction metric."""
+    scores = results.prediction["scores"][metric]
+    columns = list(results.prediction["sequences"])
+    rows = [[model, *(f"{per[c]['mean']:.3f} ± {per[c]['std']:.3f}" for c in columns)] for model, per in scores.items()]
+    return ["model", *columns], rows
+
+
+def write_transfer_report(results: TransferResults, folder: Path, title: str, minutes: float) -> tuple[Path, Path]:
+    """Write ``report.md``, ``report.html`` and ``results.json`` into ``folder``."""
+    config = results.config
+    report = Report(title, folder)
+    report.paragraph(
+        f"World models trained on **{', '.join(config.source)}** random-policy data only, transferred zero-shot to "
+        f"**{', '.join(config.targets) or 'no target'}** (no target data, no training). "
+        f"{config.collect.episodes} training episodes per robot, `{config.train.preset}` preset, {config.train.steps} steps per model; "
+        f"{minutes:.1f} min in all. {machine_line()}."
+    )
+    if results.control:
+        control = config.control
+        assert control is not None
+        planner = ", ".join(f"{k} {v}" for k, v in control.planner.items())
+        report.heading("Zero-shot control")
+        report.table(SUCCESS_HEADER, success_rows(results), caption=f"{control.task}, {control.episodes} episodes per controller on the same instances; planner: {planner}")
+    report.heading("Prediction (world pixels only)")
+    for metric, label in _METRIC_LABELS.items():
+        if metric in results.prediction["scores"]:
+            header, rows = prediction_rows(results, metric)
+            report.table(header, rows, caption=f"{label}, best of {results.prediction['samples']}, mean ± std over sequences")
+    _rollout_grids(report, Path(results.prediction_folder), list(results.models))
+    for row in results.control:
+        _episodes(report, row)
+    report.heading("Stages")
+    report.table(["stage", "reused", "minutes", "folder"], [[s["stage"], "yes" if s["reused"] else "no", f"{s['minutes']:.1f}", s["folder"]] for s in results.stages])
+    paths = report.write()
+    from rac_core.io import atomic_write_text
+
+    atomic_write_text(folder / "results.json", json.dumps(results.model_dump(mode="json"), indent=1))
+    return paths
+
+
+def summary_lines(results: TransferResults, title: str) -> list[str]:
+    """One line per figure (each controller's success rate, each model's world PSNR per dataset)
+    with date, commit and machine, for an experiment's results file."""
+    stamp = machine_line()
+    lines = []
+    for row in results.control:
+        low, high = row["success_ci95"]
+        lines.append(
+            f"- {stamp} · {title} · {row['controller']} on {row['robot']} {results.config.control.task if results.config.control else ''}: "
+            f"{row['successes']}/{row['episodes']} ({row['success_rate']:.0%}, 95% CI {low:.0%}-{high:.0%})"
+        )
+    for model, per in results.prediction["scores"].get("world_psnr", {}).items():
+        cells = ", ".join(f"{column} {score['mean']:.2f}" for column, score in per.items())
+        lines.append(f"- {stamp} · {title} · world PSNR (dB) of {model}: {cells}")
+    return lines
+
+
+def _rollout_grids(report: Report, folder: Path, results_models: list[str]) -> None:
+    """The prediction stage's predicted-vs-true grids, one per evaluation dataset."""
+    import imageio.v3 as iio
+
+    grids = sorted((folder / "grids").glob("*_00.png"))
+    if not grids:
+        return
+    report.heading("Predicted vs true rollouts", level=3)
+    models = ", ".join(results_models)
+    report.paragraph(f"Rows: true frames, true robot masks, then each model's 5-step prediction from the first frame ({models}).")
+    for path in grids:
+        report.image(iio.imread(path)[..., :3], f"rollout_{path.stem}", caption=path.stem.removesuffix("_00"), scale=2)
+
+
+def _episodes(report: Report, row: dict) -> None:
+    """Start / goal / end frames and the GIF of the first episodes of one controller."""
+    from rac_core.control.episodes import episode_gif_frames, load_frames
+
+    folder = Path(row["folder"])
+    paths = sorted(folder.glob("episode-*.npz"))[:_EXAMPLES]
+    if not paths:
+        return
+    report.heading(f"{row['controller']} on {row['robot']}", level=3)
+    for path in paths:
+        episode = json.loads(path.with_suffix(".json").read_text())
+        pictures = load_frames(path)
+        start, end = pictures.frames[0], pictures.frames[-1]
+        goal = pictures.goals[pictures.goal_index[-1]]
+        outcome = "success" if episode["success"] else "failure"
+        name = f"{row['robot']}_{row['controller']}_{path.stem}".replace("/", "-").replace("+", "plus")
+        report.gallery(
+            [(_row_of_views(start), "start"), (_row_of_views(goal), "goal (object only)"), (_row_of_views(end), f"end: {outcome}, {100 * episode['final_distance']:.1f} cm")],
+            name,
+            scale=4,
+        )
+        report.gif(episode_gif_frames(pictures, scale=1), f"{name}_gif", caption=f"{path.stem}: observation with the goal blended in | goal", scale=4, fps=3)
+
+
+def _row_of_views(images: np.ndarray) -> np.ndarray:
+    """[V, H, W, 3] -> [H, V * W, 3]."""
+    return np.concatenate(list(images), axis=1)

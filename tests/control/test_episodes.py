@@ -1,0 +1,84 @@
+"""Closed-loop episodes through ``rac control``: per-episode records, GIFs, resume, summary."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from rac_core.cli import app
+from rac_core.control.episodes import EpisodeFrames, EpisodeResult, episode_gif_frames, load_frames, make_task, summarise
+from rac_core.eval.stats import wilson_interval
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def tiny_config(tmp_path: Path) -> Path:
+    config = yaml.safe_load((REPO / "configs" / "push_franka.yaml").read_text())
+    config["planner"] = {"kind": "cem", "samples": 8, "elites": 2, "iterations": 1, "horizon": 2}
+    path = tmp_path / "tiny.yaml"
+    path.write_text(yaml.safe_dump(config))
+    return path
+
+
+def test_rac_control_writes_episodes_and_resumes(tmp_path: Path) -> None:
+    out = tmp_path / "push"
+    args = ["control", "--config", str(tiny_config(tmp_path)), "--episodes", "2", "--seed", "7", "--out", str(out)]
+    first = CliRunner().invoke(app, args)
+    assert first.exit_code == 0, first.output
+    assert "0/2" in first.output or "1/2" in first.output or "2/2" in first.output
+    records = sorted(out.glob("episode-*.json"))
+    assert [p.name for p in records] == ["episode-00007.json", "episode-00008.json"]
+    episode = json.loads(records[0].read_text())
+    steps = make_task("push").steps
+    assert episode["seed"] == 7 and episode["robot"] == "franka" and episode["task"] == "push"
+    assert len(episode["actions"]) == len(episode["distances"]) == len(episode["planning_seconds"]) == steps
+    assert all(len(a) == 2 and max(abs(x) for x in a) <= 0.03 + 1e-6 for a in episode["actions"])
+    assert episode["final_distance"] == pytest.approx(episode["distances"][-1])
+    assert episode["start_distance"] == pytest.approx(0.06, abs=1e-3)  # the push goal is 6 cm from the start
+    assert episode["success"] == (episode["final_distance"] < 0.03)
+
+    frames = load_frames(records[0].with_suffix(".npz"))
+    assert frames.frames.shape == (steps + 1, 1, 48, 64, 3) and frames.goals.shape == (1, 1, 48, 64, 3)
+    gif = iio.imread(records[0].with_suffix(".gif"), index=None)
+    assert gif.shape[1:3] == (48 * 4, 2 * 64 * 4)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["episodes"] == 2 and 0 <= summary["success_ci95"][0] <= summary["success_rate"] <= summary["success_ci95"][1]
+
+    stamps = [p.stat().st_mtime_ns for p in records]
+    again = CliRunner().invoke(app, [*args[:3], "--episodes", "3", "--seed", "7", "--out", str(out)])
+    assert again.exit_code == 0, again.output
+    assert [p.stat().st_mtime_ns for p in records] == stamps  # finished episodes are read back, not rerun
+    assert json.loads((out / "summary.json").read_text())["episodes"] == 3
+
+
+def test_rac_control_rejects_bad_input(tmp_path: Path) -> None:
+    missing = CliRunner().invoke(app, ["control", "--config", str(tmp_path / "none.yaml")])
+    assert missing.exit_code == 1 and "none.yaml" in missing.output
+    task = CliRunner().invoke(app, ["control", "--config", str(tiny_config(tmp_path)), "--task", "stack"])
+    assert task.exit_code == 1 and "unknown task 'stack'" in task.output
+
+
+def test_gif_frames_blend_the_goal_beside_it() -> None:
+    frames = np.zeros((3, 1, 4, 5, 3), dtype=np.uint8)
+    goals = np.full((1, 1, 4, 5, 3), 200, dtype=np.uint8)
+    gif = episode_gif_frames(EpisodeFrames(frames, goals, [0, 0, 0]), scale=2, goal_alpha=0.5)
+    assert gif.shape == (3, 8, 20, 3)
+    assert (gif[:, :, :10] == 100).all() and (gif[:, :, 10:] == 200).all()
+
+
+def test_summary_and_wilson_interval() -> None:
+    results = [EpisodeResult("push", s, "franka", s < 3, 0.06, 0.01 * s, planning_seconds=[1.0, 3.0]) for s in range(4)]
+    summary = summarise(results)
+    assert summary["successes"] == 3 and summary["success_rate"] == 0.75
+    assert summary["planning_seconds_per_action"] == 2.0 and summary["final_distance_median"] == pytest.approx(0.015)
+    low, high = wilson_interval(19, 20)
+    assert low == pytest.approx(0.7639, abs=1e-3) and high == pytest.approx(0.9911, abs=1e-3)
+    assert wilson_interval(0, 10)[0] == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(ValueError, match="successes"):
+        wilson_interval(5, 4)

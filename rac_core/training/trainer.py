@@ -28,6 +28,7 @@ from torch.utils.data import DataLoader, Dataset
 from tqdm.auto import tqdm
 
 from rac_core.io import atomic_write_text
+from rac_core.training.augment import add_occluders
 from rac_core.training.checkpoints import (
     Checkpoint,
     CheckpointError,
@@ -70,6 +71,9 @@ class TrainConfig(SVGOptions):
         num_workers: DataLoader worker processes.
         dataset_weights: optional share of each dataset in the drawn batches.
         init_from: checkpoint to start from (fine-tuning); its network shape is used.
+        occluder_probability: share of training sequences whose robot masks get random static
+            rectangles added (robot-aware kinds only; :mod:`rac_core.training.augment`), for
+            robustness to target robots larger than the source robot. 0 trains as in the paper.
         log_every, image_every, checkpoint_every: intervals in steps.
     """
 
@@ -86,6 +90,7 @@ class TrainConfig(SVGOptions):
     num_workers: int = Field(0, ge=0)
     dataset_weights: tuple[float, ...] | None = None
     init_from: Path | None = None
+    occluder_probability: float = Field(0.0, ge=0.0, le=1.0)
     log_every: int = Field(50, ge=1)
     image_every: int = Field(1000, ge=1)
     checkpoint_every: int = Field(1000, ge=1)
@@ -326,17 +331,18 @@ class _Run:
         probability = teacher_probability(self.step, config.schedule_k)
         teacher = teacher_mask(n, steps, probability, generator, replica.device)
         spec = self.network.spec
+        masks = add_occluders(batch.masks, config.occluder_probability, generator) if spec.robot_aware else batch.masks
         out = self.model(
             batch.images,
             batch.actions,
-            batch.masks if spec.robot_aware else None,
+            masks if spec.robot_aware else None,
             batch.states if spec.state_dim else None,
             teacher,
             generator,
         )
         target = batch.images[:, 1:]
         if spec.robot_aware:
-            l1 = world_l1(out.predictions, target, batch.masks[:, 1:]).mean()
+            l1 = world_l1(out.predictions, target, masks[:, 1:]).mean()
         else:
             l1 = image_l1(out.predictions, target).mean()
         kl = out.kl.mean()

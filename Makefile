@@ -20,9 +20,10 @@ $(STAMP): pyproject.toml $(addsuffix pyproject.toml,$(PLUGINS))
 	$(BIN)/python -m pip install -q -e ".[test]" $(addprefix -e ,$(PLUGINS))
 	touch $@
 
+# SO-101 -> Franka zero-shot transfer end to end (about 30 min on 2 CPU cores); report in runs/<timestamp>/.
 demo: setup
 	$(BIN)/rac plugins
-	$(BIN)/rac config validate configs/push_franka.yaml
+	$(BIN)/rac demo
 
 test: setup
 	$(BIN)/python -m pytest -q

@@ -58,6 +58,7 @@ def build(config: ConfigSource, *, registry: Registry | None = None) -> Controll
         device=torch.device(cfg.device),
         seed=cfg.seed,
         cameras=[camera.to_camera() for camera in cfg.cameras],
+        camera_configs=list(cfg.cameras),
         registry=registry,
     )
     context.robot = build_component("robot", cfg.robot, context, registry)

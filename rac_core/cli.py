@@ -309,6 +309,60 @@ def control_command(
     )
 
 
+@app.command("demo")
+@user_errors
+def demo_command(
+    seed: int = typer.Option(0, help="Seed of data, training, planning and task instances (same seed: finished stages reused)."),
+    runs: Path = typer.Option(Path("runs"), help="Runs folder: stages in RUNS/stages, the report in RUNS/<timestamp>/."),
+    config: Path | None = typer.Option(None, "--config", "-c", help="YAML overriding the demo's embedded defaults."),
+) -> None:
+    """SO-101 -> Franka zero-shot transfer, end to end on a CPU: collect, train RA and VF+State, push, report."""
+    from rac_core.experiments import load_transfer_config, run_experiment
+
+    run_experiment(load_transfer_config(config, seed=seed), runs, "rac demo: zero-shot transfer from the SO-101 to the Franka", console)
+
+
+@experiment_app.command("transfer")
+@user_errors
+def experiment_transfer_command(
+    config: Path = typer.Option(Path("configs/transfer.yaml"), "--config", "-c", help="Experiment YAML (see docs/experiments.md)."),
+    runs: Path = typer.Option(Path("runs"), help="Runs folder: stages in RUNS/stages, the report in RUNS/<timestamp>/."),
+    seed: int | None = typer.Option(None, help="Override the config's seed."),
+    preset: str | None = typer.Option(None, help="Override the network preset (cpu, or paper on a GPU)."),
+    device: str | None = typer.Option(None, help="Override the training/planning device (cpu, cuda)."),
+) -> None:
+    """The paper's transfer tables: zero-shot prediction and control, multi-robot pretraining, few-shot, variants."""
+    from rac_core.experiments import load_transfer_config, run_experiment
+
+    experiment = load_transfer_config(config, seed=seed)
+    updates = {k: v for k, v in {"preset": preset, "device": device}.items() if v is not None}
+    if updates:
+        experiment = experiment.model_copy(update={"train": experiment.train.model_copy(update=updates)})
+    run_experiment(experiment, runs, "rac experiment transfer", console)
+
+
+@experiment_app.command("cost-isolation")
+@user_errors
+def experiment_cost_isolation_command(
+    config: Path = typer.Option(Path("configs/cost_isolation.yaml"), "--config", "-c", help="Study YAML (see docs/experiments.md)."),
+    out: Path = typer.Option(Path("runs/cost_isolation"), "--out", "-o", help="Folder for results.json, the plot, the report and each cost's episodes."),
+    episodes: int | None = typer.Option(None, min=1, help="Override the number of task instances."),
+) -> None:
+    """Robot-aware vs pixel cost with ground-truth dynamics on the same push instances (resumable)."""
+    from rac_core.eval.cost_isolation import load_study_config, run_cost_isolation
+
+    results = run_cost_isolation(load_study_config(config, episodes=episodes), out)
+    for name, r in results["costs"].items():
+        low, high = r["success_ci95"]
+        console.print(
+            f"{name}: {r['successes']}/{r['episodes']} succeeded ({r['success_rate']:.0%}, 95% CI {low:.0%}-{high:.0%}); "
+            f"final distance mean {100 * r['final_distance_mean']:.2f} cm; {r['planning_seconds_per_action']:.2f} s per planning step",
+            highlight=False,
+            soft_wrap=True,
+        )
+    console.print(f"wrote {out / 'results.json'}, {out / 'final_distances.png'} and {out / 'report.html'}", highlight=False)
+
+
 @dataset_app.command("info")
 def dataset_info_command(
     directory: Path = typer.Argument(..., help="Folder of HDF5 shards (or one shard)."),

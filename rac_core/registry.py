@@ -54,6 +54,8 @@ class BuildContext:
         device: torch device every component should live on.
         seed: the controller's random seed.
         cameras: the controller's cameras, in view order.
+        camera_configs: the configs those cameras were made from (:class:`rac_core.config.CameraConfig`),
+            for components that build their own scene from them; empty when assembled by hand.
         robot: the robot model, set once it is built (None while building the robot itself).
         registry: the registry the config was validated against (for components that build others).
     """
@@ -61,6 +63,7 @@ class BuildContext:
     device: torch.device = field(default_factory=lambda: torch.device("cpu"))
     seed: int = 0
     cameras: list[Camera] = field(default_factory=list)
+    camera_configs: list[Any] = field(default_factory=list)
     robot: Any = None
     registry: "Registry | None" = None
 

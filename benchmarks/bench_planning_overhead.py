@@ -1,0 +1,198 @@
+"""Where one planning step's time goes: P_r, world model, cost and planner (run by hand).
+
+A Franka push controller (``configs/push_franka.yaml``: one front camera 64 x 48, CEM, horizon 5)
+plans one step from a push instance, and the step's wall time is split into
+
+* **P_r IK**: ``robot.rollout`` minus the masks it renders (workspace clipping, batched IK, the
+  end-effector states);
+* **P_r masks**: every ``robot.masks`` call (the candidates' future masks, and the current mask the
+  controller renders once per step);
+* **world model**: ``world_model.predict``, the forward pass;
+* **cost**: ``cost(prediction, goal)``;
+* **planner + rest**: everything else: the planner's sampling, sorting and refitting, the
+  controller's objective plumbing and its final evaluation of the chosen plan.
+
+The split wraps those callables on the built controller with ``time.perf_counter`` accumulators
+(the controller looks them up at call time, so the wrappers see every call); ``torch.profiler`` would
+attribute the same time to hundreds of ATen operators instead of to the components. The wrappers
+cost a few microseconds per call, a handful of calls per CEM iteration. Each row is the median of
+``--repeats`` cold planning steps (the planner is reset before each, so every step does the same
+work) after one warm-up step.
+
+World models: ``static`` (no work: the share outside it is the whole overhead), ``simulator``
+(ground-truth MuJoCo, :mod:`rac_core.world_models.simulator`) and, given ``--checkpoint``, the
+learned ``ra`` model. Budgets: the paper's CEM (300 samples x 10 iterations, top 10) and the budget
+of the cost study (100 x 3, top 10).
+
+    python benchmarks/bench_planning_overhead.py --checkpoint runs/ra/checkpoint.pt
+    python benchmarks/bench_planning_overhead.py --append benchmarks/RESULTS.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import torch  # noqa: E402
+import yaml  # noqa: E402
+
+import rac_core  # noqa: E402
+from rac_core.control.episodes import environment_for, make_task, sample_instance  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG = REPO / "configs" / "push_franka.yaml"
+BUDGETS = {
+    "paper (300 x 10)": {"kind": "cem", "samples": 300, "elites": 10, "iterations": 10, "horizon": 5},
+    "study (100 x 3)": {"kind": "cem", "samples": 100, "elites": 10, "iterations": 3, "horizon": 5},
+}
+PARTS = ("P_r IK", "P_r masks", "world model", "cost", "planner + rest")
+
+
+class Stopwatch:
+    """Accumulated seconds per component; knows whether a call happens inside ``robot.rollout``."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+        self.in_rollout = False
+
+    def add(self, name: str, seconds: float) -> None:
+        self.seconds[name] = self.seconds.get(name, 0.0) + seconds
+
+    def wrap(self, name: str | Callable[[], str], fn: Callable[..., Any]) -> Callable[..., Any]:
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            label = name() if callable(name) else name
+            start = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.add(label, time.perf_counter() - start)
+
+        return timed
+
+
+def instrument(controller: rac_core.Controller, watch: Stopwatch) -> None:
+    """Route the controller's robot rollout, masks, world model and cost through ``watch``."""
+    robot = controller.robot
+    masks = type(robot).masks.__get__(robot)
+    rollout = type(robot).rollout.__get__(robot)
+    # rollout calls self.masks, so the instance attribute sees the candidates' masks too.
+    robot.masks = watch.wrap(lambda: "rollout masks" if watch.in_rollout else "current masks", masks)
+
+    def flagged(*args: Any, **kwargs: Any) -> Any:
+        watch.in_rollout = True
+        try:
+            return rollout(*args, **kwargs)
+        finally:
+            watch.in_rollout = False
+
+    robot.rollout = watch.wrap("rollout", flagged)
+    world_model = controller.world_model
+    world_model.predict = watch.wrap("world model", type(world_model).predict.__get__(world_model))
+    controller.cost = watch.wrap("cost", controller.cost)
+
+
+def breakdown(config: dict[str, Any], repeats: int) -> tuple[dict[str, float], float, int]:
+    """Median seconds per part and of the whole step, and candidates scored per step."""
+    controller = rac_core.build(config)
+    task = make_task("push")
+    env = environment_for(controller, task)
+    instance = sample_instance(task, 0, controller.robot.spec)
+    observation = task.reset(env, instance).to_observation()
+    goal = task.goals(env, instance)[0]
+    watch = Stopwatch()
+    instrument(controller, watch)
+    rows, evaluations = [], 0
+    for repeat in range(repeats + 1):  # the first is a warm-up
+        controller.reset()
+        watch.seconds = {}
+        start = time.perf_counter()
+        step = controller.plan(observation, goal)
+        total = time.perf_counter() - start
+        s = watch.seconds
+        parts = {
+            "P_r IK": s.get("rollout", 0.0) - s.get("rollout masks", 0.0),
+            "P_r masks": s.get("rollout masks", 0.0) + s.get("current masks", 0.0),
+            "world model": s.get("world model", 0.0),
+            "cost": s.get("cost", 0.0),
+        }
+        parts["planner + rest"] = total - sum(parts.values())
+        evaluations = step.evaluations
+        if repeat:
+            rows.append((parts, total))
+    env.close()
+    close = getattr(controller.world_model, "close", None)
+    if close is not None:
+        close()
+    median_total = statistics.median(t for _, t in rows)
+    return {p: statistics.median(r[p] for r, _ in rows) for p in PARTS}, median_total, evaluations
+
+
+def world_models(checkpoint: Path | None) -> dict[str, dict[str, Any]]:
+    models: dict[str, dict[str, Any]] = {"static": {"kind": "static"}, "simulator": {"kind": "simulator"}}
+    if checkpoint is not None:
+        if not checkpoint.is_file():
+            raise SystemExit(f"checkpoint not found: {checkpoint}")
+        models["ra (learned)"] = {"kind": "ra", "checkpoint": str(checkpoint)}
+    return models
+
+
+def run(checkpoint: Path | None, repeats: int) -> str:
+    base = yaml.safe_load(CONFIG.read_text())
+    lines = [
+        "| world model | budget | candidates / step | step s | "
+        + " | ".join(f"{p} s" for p in PARTS)
+        + " | outside the world model |",
+        "|---|---|---|---|" + "---|" * len(PARTS) + "---|",
+    ]
+    for wm_name, wm in world_models(checkpoint).items():
+        for budget_name, planner in BUDGETS.items():
+            config = {**base, "world_model": wm, "planner": planner}
+            parts, total, evaluations = breakdown(config, repeats)
+            outside = 1.0 - parts["world model"] / total
+            cells = " | ".join(f"{parts[p]:.3f} ({100 * parts[p] / total:.0f}%)" for p in PARTS)
+            lines.append(f"| {wm_name} | {budget_name} | {evaluations} | {total:.3f} | {cells} | {100 * outside:.0f}% |")
+            print(lines[-1], flush=True)
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", type=Path, help="a learned ra world model checkpoint (64 x 48, 2-D actions)")
+    parser.add_argument("--repeats", type=int, default=3, help="timed planning steps per row (the median is reported)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is faster when other jobs share the cores)")
+    parser.add_argument("--append", type=Path, help="append the section to this markdown file")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+
+    load = os.getloadavg()[0]
+    table = run(args.checkpoint, args.repeats)
+    date = datetime.datetime.now(datetime.timezone.utc).strftime("%a %b %d %H:%M:%S UTC %Y")
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=REPO).stdout.strip()
+    command = "python " + " ".join(sys.argv)
+    section = (
+        "## Planning step breakdown (P_r, world model, cost, planner)\n\n"
+        f"- date: {date}, commit {commit or 'unknown'}\n- command: `{command}`\n"
+        f"- machine: {os.cpu_count()}-core CPU ({platform.processor() or platform.machine()}), torch {torch.__version__}, "
+        f"{torch.get_num_threads()} torch thread(s); load average {load:.1f} before, {os.getloadavg()[0]:.1f} after\n"
+        "- Franka push controller of `configs/push_franka.yaml` (one front camera 64 x 48, horizon 5), one cold "
+        f"planning step from push instance 0, median of {args.repeats} after a warm-up; percentages are shares of the step\n\n"
+        f"{table}\n"
+    )
+    print(section)
+    if args.append:
+        with args.append.open("a") as f:
+            f.write("\n" + section)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,19 @@
+# The robot-aware cost in isolation (the paper's appendix): push with ground-truth dynamics
+# (world_model: simulator), object-only goal images, the same task instances for every cost.
+#   rac experiment cost-isolation --config configs/cost_isolation.yaml --out runs/cost_isolation
+robot: franka
+episodes: 50              # task instances, seeds seed .. seed + episodes - 1
+seed: 0
+steps: 5                  # actions per episode
+success_threshold: 0.01   # metres: the object must end within 1 cm of its goal
+goal_distance: 0.06       # metres (the paper's 10 cm push, scaled to the shared workspace)
+action_bound: 0.03        # metres per axis and action
+planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5}
+costs:
+  ra: {kind: ra, ee_weight: 0.0}
+  pixel: {kind: pixel}
+cameras:
+  - {name: front, width: 64, height: 48, eye: [0.32, 0.22, 0.38], target: [-0.04, 0.0, 0.03], fovy_deg: 55}
+threads: 0                # simulator threads (0: one per CPU)
+device: cpu
+gifs: true

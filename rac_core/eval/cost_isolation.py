@@ -1,0 +1,380 @@
+"""The robot-aware cost in isolation: costs compared under ground-truth dynamics.
+
+The paper's appendix "Evaluating the robot-aware cost in isolation" plans pushes with the simulator
+itself as the world model, so that only the cost differs between controllers: object-only goal
+images, five actions per episode, success when the object ends within 1 cm of its goal, the same
+task instances for every cost. With a perfect world model the robot-aware cost reached 95 % and the
+pixel cost 16 %: the robot in the predicted images, absent from the goal image, dominates the pixel
+error, so planners learn to move the arm out of view instead of pushing.
+
+Here the push is scaled to the shared workspace (:class:`rac_core.sim.tasks.PushTaskConfig`: a
+6 cm goal distance instead of 10 cm, actions bounded to +-3 cm per step). One controller per cost is
+built through :func:`rac_core.build` with ``world_model: {kind: simulator}``; all run the episodes
+of :func:`rac_core.control.episodes.run_episodes` on instances ``seed, seed + 1, ...``::
+
+    config = CostIsolationConfig(episodes=50)
+    results = run_cost_isolation(config, Path("runs/cost_isolation"))
+
+``out/<cost>/`` holds each cost's episode JSON, GIFs and ``summary.json``; ``out/results.json``
+the comparison, ``out/final_distances.png`` the per-instance plot and ``out/report.md`` /
+``out/report.html`` the report. A run resumes: finished episodes are read back, not planned again.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from rac_core.config import CameraConfig
+from rac_core.io import atomic_write_bytes, atomic_write_text
+
+__all__ = ["CostIsolationConfig", "controller_config", "load_study_config", "run_cost_isolation", "write_report"]
+
+PAPER = {"ra": 0.95, "pixel": 0.16}  # success rates in the paper's appendix (10 cm push, WidowX workspace)
+
+
+def _default_planner() -> dict[str, Any]:
+    return {"kind": "cem", "samples": 100, "elites": 10, "iterations": 3, "horizon": 5}
+
+
+def _default_costs() -> dict[str, dict[str, Any]]:
+    return {"ra": {"kind": "ra", "ee_weight": 0.0}, "pixel": {"kind": "pixel"}}
+
+
+def _default_cameras() -> list[CameraConfig]:
+    return [CameraConfig(name="front", eye=(0.32, 0.22, 0.38), target=(-0.04, 0.0, 0.03), fovy_deg=55.0)]
+
+
+class CostIsolationConfig(BaseModel):
+    """Settings of the cost study.
+
+    Attributes:
+        robot: robot kind (see ``rac plugins``).
+        episodes: task instances, shared by every cost (the paper: at least 50).
+        seed: seed of the first instance (instance i is sampled from ``seed + i``); also the
+            controllers' planning seed.
+        steps: actions per episode.
+        success_threshold: success when the object ends this close to its goal, metres.
+        goal_distance: how far the goal lies from the object's start, metres.
+        action_bound: each action (dx, dy) lies in [-action_bound, action_bound] metres.
+        planner: the planner section of every controller (any installed planner kind).
+        costs: name -> cost section; each name gets its own folder ``out/<name>/``.
+        cameras: the views (the controllers' and the environment's).
+        threads: simulator threads of the ground-truth world model (0: one per CPU).
+        device: torch device of the controllers.
+        gifs: write a GIF per episode (the report shows a few).
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    robot: str = "franka"
+    episodes: int = Field(50, ge=1)
+    seed: int = Field(0, ge=0)
+    steps: int = Field(5, ge=1)
+    success_threshold: float = Field(0.01, gt=0)
+    goal_distance: float = Field(0.06, gt=0)
+    action_bound: float = Field(0.03, gt=0)
+    planner: dict[str, Any] = Field(default_factory=_default_planner)
+    costs: dict[str, dict[str, Any]] = Field(default_factory=_default_costs, min_length=1)
+    cameras: list[CameraConfig] = Field(default_factory=_default_cameras, min_length=1)
+    threads: int = Field(0, ge=0)
+    device: str = "cpu"
+    gifs: bool = True
+
+    @field_validator("costs")
+    @classmethod
+    def _check_costs(cls, costs: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+        for name, section in costs.items():
+            if not name or not name.replace("_", "").replace("-", "").isalnum():
+                raise ValueError(f"cost name {name!r} must be a non-empty identifier (it names a folder)")
+            if not isinstance(section, dict) or "kind" not in section:
+                raise ValueError(f"cost {name!r} must be a section with a kind, e.g. {{kind: ra}}, got {section!r}")
+        return costs
+
+    @model_validator(mode="after")
+    def _check_sections(self) -> "CostIsolationConfig":
+        if "kind" not in self.planner:
+            raise ValueError(f"planner must name its kind, e.g. {{kind: cem}}, got {self.planner!r}")
+        return self
+
+    def push(self):
+        """The push task geometry of the study."""
+        from rac_core.sim.tasks import PushTaskConfig
+
+        return PushTaskConfig(steps=self.steps, success_threshold=self.success_threshold, goal_distance=self.goal_distance)
+
+
+def load_study_config(path: Path, **overrides: Any) -> CostIsolationConfig:
+    """Read a study config from YAML (missing fields take their defaults), with ``overrides`` on top
+    (None values ignored).
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: not a YAML mapping, or invalid values (pydantic's message names the fields).
+    """
+    import yaml
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"study config not found: {path}")
+    data = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    return CostIsolationConfig.model_validate(data)
+
+
+def controller_config(config: CostIsolationConfig, cost: str) -> dict[str, Any]:
+    """The controller config of ``cost``: the study's robot, planner and cameras, ground-truth dynamics."""
+    bound = config.action_bound
+    return {
+        "robot": {"kind": config.robot},
+        "world_model": {"kind": "simulator", "action_dim": 2, "task": "push", "threads": config.threads},
+        "cost": dict(config.costs[cost]),
+        "planner": dict(config.planner),
+        "cameras": [camera.model_dump(mode="json") for camera in config.cameras],
+        "action": {"low": [-bound, -bound], "high": [bound, bound]},
+        "device": config.device,
+        "seed": config.seed,
+    }
+
+
+def _check_resumable(config: CostIsolationConfig, out: Path) -> None:
+    """Refuse to mix episodes of different settings in one folder (the episode count may change)."""
+    path = out / "study.json"
+    current = config.model_dump(mode="json", exclude={"episodes"})
+    if path.is_file():
+        previous = json.loads(path.read_text())
+        changed = sorted(k for k in set(current) | set(previous) if current.get(k) != previous.get(k))
+        if changed:
+            raise ValueError(
+                f"{out} holds a study with other settings ({', '.join(changed)} differ); "
+                "use another --out folder or delete it"
+            )
+    else:
+        atomic_write_text(path, json.dumps(current, indent=1))
+
+
+def run_cost_isolation(config: CostIsolationConfig, out: Path, progress: bool = True) -> dict[str, Any]:
+    """Run every cost on the same push instances with the simulator as world model; write the results.
+
+    Returns:
+        The content of ``out/results.json``: per cost its success rate, Wilson 95 % interval, mean
+        and median final distance, planning seconds per action, and per instance the seed, final
+        distance and success.
+
+    Raises:
+        ValueError: invalid controller settings (named, before anything runs), or ``out`` holding a
+            study with other settings.
+    """
+    import rac_core
+    from rac_core.config import load_config
+    from rac_core.control.episodes import environment_for, run_episodes, summarise
+    from rac_core.sim.tasks import PushTask
+
+    out = Path(out)
+    sections = {name: controller_config(config, name) for name in config.costs}
+    for section in sections.values():
+        load_config(section)  # every problem of every controller before the first episode
+    out.mkdir(parents=True, exist_ok=True)
+    _check_resumable(config, out)
+    task = PushTask(config.push())
+
+    per_cost: dict[str, Any] = {}
+    for name, section in sections.items():
+        controller = rac_core.build(section)
+        env = environment_for(controller, task, threads=config.threads)
+        try:
+            results = run_episodes(
+                controller, env, task, config.episodes, seed=config.seed, out=out / name,
+                gifs=config.gifs, progress=progress, label=name,
+            )
+            hidden = [hidden_by_robot(env, task, r, controller.robot.spec) for r in results]
+        finally:
+            env.close()
+            close = getattr(controller.world_model, "close", None)
+            if close is not None:
+                close()
+        per_cost[name] = {
+            **summarise(results),
+            **_hidden_summary(hidden, [r.success for r in results]),
+            "seeds": [r.seed for r in results],
+            "final_distances": [r.final_distance for r in results],
+            "success": [r.success for r in results],
+            "goal_hidden": [h[0] for h in hidden],
+            "object_hidden": [h[1] for h in hidden],
+        }
+    seeds = {name: tuple(r["seeds"]) for name, r in per_cost.items()}
+    if len(set(seeds.values())) != 1:
+        raise RuntimeError(f"the costs ran on different instances: {seeds}")
+
+    summary = {
+        "study": "cost_isolation",
+        "instances": config.episodes,
+        "config": config.model_dump(mode="json"),
+        "costs": per_cost,
+    }
+    atomic_write_text(out / "results.json", json.dumps(summary, indent=1))
+    figure = plot_final_distances(per_cost, config.success_threshold)
+    _save_png(figure, out / "final_distances.png")
+    write_report(summary, out, figure)
+    return summary
+
+
+def hidden_by_robot(env, task, result, robot) -> tuple[float, float]:
+    """Shares of the goal object's and of the object's pixels the robot hides at the end of an episode.
+
+    The episode is replayed from its instance with its recorded actions (the simulation is
+    deterministic). Goal-object pixels are those where the goal image differs from the world without
+    the object; object pixels, those where the world at the end (robot hidden) differs from it; the
+    robot's pixels come from the simulator's segmentation. A robot-aware cost cannot see errors under
+    the robot, so failures with much of the goal hidden are the occlusion minima of a single view.
+    """
+    from rac_core.control.episodes import sample_instance
+
+    instance = sample_instance(task, result.seed, robot)
+    observation = task.reset(env, instance)
+    goal_images = task.goals(env, instance)[0].images.numpy()
+    for action in result.actions:
+        observation = env.step(np.asarray(action, dtype=np.float64))
+    if abs(task.distance(observation, instance) - result.final_distance) > 1e-3:
+        return float("nan"), float("nan")  # not the recorded episode (written by other code): unknown
+    poses = env.object_poses().astype(np.float64)
+    away = poses.copy()
+    away[0, :3] = (5.0, 5.0, 0.0)  # far off the table: out of every view
+    empty = env.render_world(away)
+    goal_pixels = np.any(goal_images != empty, axis=-1)
+    object_pixels = np.any(env.render_world(poses) != empty, axis=-1)
+    robot_pixels = observation.masks
+    shares = [float((p & robot_pixels).sum() / p.sum()) if p.any() else 0.0 for p in (goal_pixels, object_pixels)]
+    return shares[0], shares[1]
+
+
+def _hidden_summary(hidden: list[tuple[float, float]], success: list[bool]) -> dict[str, float | None]:
+    goal = np.array([h[0] for h in hidden])
+    mask = np.array(success, dtype=bool)
+
+    def mean(values: np.ndarray) -> float | None:
+        values = values[np.isfinite(values)]
+        return float(values.mean()) if len(values) else None
+
+    return {"goal_hidden_mean_successes": mean(goal[mask]), "goal_hidden_mean_failures": mean(goal[~mask])}
+
+
+def plot_final_distances(per_cost: dict[str, Any], threshold: float):
+    """Final object-to-goal distance of every task instance for each cost, instances sorted by the
+    first cost's distance, with the success threshold dashed (the paper's figure)."""
+    from matplotlib.figure import Figure
+
+    names = list(per_cost)
+    first = np.asarray(per_cost[names[0]]["final_distances"])
+    order = np.argsort(first, kind="stable")
+    figure = Figure(figsize=(8, 4))
+    axes = figure.add_subplot()
+    markers = "os^dvx*"
+    for i, name in enumerate(names):
+        distances = 100 * np.asarray(per_cost[name]["final_distances"])[order]
+        rate = per_cost[name]["success_rate"]
+        axes.plot(np.arange(len(distances)), distances, markers[i % len(markers)], label=f"{name} cost ({rate:.0%})", alpha=0.8)
+    axes.axhline(100 * threshold, linestyle="--", color="k", linewidth=1, label=f"success threshold ({100 * threshold:g} cm)")
+    axes.set_xlabel(f"task instance (sorted by the {names[0]} cost's final distance)")
+    axes.set_ylabel("final distance to goal (cm)")
+    axes.set_ylim(bottom=0)
+    axes.legend()
+    axes.grid(alpha=0.3)
+    figure.tight_layout()
+    return figure
+
+
+def _save_png(figure, path: Path) -> None:
+    import io
+
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=100)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def _examples(per_cost: dict[str, Any], count: int = 3) -> list[int]:
+    """Indices of instances to show: first where the costs disagree, then any."""
+    names = list(per_cost)
+    success = np.array([per_cost[name]["success"] for name in names])  # [costs, instances]
+    disagree = [i for i in range(success.shape[1]) if len(set(success[:, i])) > 1]
+    rest = [i for i in range(success.shape[1]) if i not in disagree]
+    return (disagree + rest)[:count]
+
+
+def write_report(summary: dict[str, Any], out: Path, figure=None) -> tuple[Path, Path]:
+    """``out/report.md`` and ``out/report.html``: the table, the plot and a few episodes of each cost."""
+    import imageio.v3 as iio
+
+    from rac_core.eval.report import Report
+
+    config, per_cost = summary["config"], summary["costs"]
+    report = Report("The robot-aware cost in isolation", out)
+    planner = ", ".join(f"{k} {v}" for k, v in config["planner"].items() if k != "kind")
+    report.paragraph(
+        f"Push with the `{config['robot']}` robot and the MuJoCo simulator as the world model (ground-truth "
+        f"dynamics), so only the cost differs. {summary['instances']} task instances (seeds {config['seed']}-"
+        f"{config['seed'] + summary['instances'] - 1}) shared by every cost; object-only goal images "
+        f"{100 * config['goal_distance']:g} cm from the start; {config['steps']} actions of at most "
+        f"{100 * config['action_bound']:g} cm per axis; success when the object ends within "
+        f"{100 * config['success_threshold']:g} cm of the goal. Planner `{config['planner']['kind']}` ({planner})."
+    )
+    rows = []
+    for name, r in per_cost.items():
+        low, high = r["success_ci95"]
+        paper = f"{PAPER[name]:.0%}" if name in PAPER else "-"
+        rows.append([
+            name, f"{r['successes']}/{r['episodes']} ({r['success_rate']:.0%})", f"{low:.0%}-{high:.0%}",
+            f"{100 * r['final_distance_mean']:.2f}", f"{100 * r['final_distance_median']:.2f}",
+            f"{r['planning_seconds_per_action']:.2f}", paper,
+        ])
+    report.heading("Results")
+    report.table(
+        ["cost", "success", "95% CI (Wilson)", "final distance mean (cm)", "median (cm)", "s per planning step", "paper"],
+        rows,
+    )
+    report.paragraph(
+        "The paper (10 cm push in a WidowX-sized workspace) reports 95% for the robot-aware cost and 16% for the "
+        "pixel cost."
+    )
+    if figure is None:
+        figure = plot_final_distances(per_cost, config["success_threshold"])
+    report.figure(figure, "final_distances", caption="Final distance to the goal per task instance; dashed: success threshold.")
+    report.heading("Occlusion by the robot")
+    report.paragraph(
+        "Share of the goal object's pixels (in the goal image) that the robot covers at the end of an episode. "
+        "A robot-aware cost ignores robot pixels, so an arm parked over the goal and the object hides the remaining "
+        "error: a local minimum of single-view robot-aware costs (the paper's remedy is a second view)."
+    )
+    hidden_rows = []
+    for name, r in per_cost.items():
+        cells = []
+        for key in ("goal_hidden_mean_successes", "goal_hidden_mean_failures"):
+            value = r.get(key)
+            cells.append("-" if value is None else f"{value:.0%}")
+        failures = [h for h, ok in zip(r.get("goal_hidden", []), r["success"]) if not ok and np.isfinite(h)]
+        over = f"{np.mean(np.array(failures) > 0.5):.0%}" if failures else "-"
+        hidden_rows.append([name, *cells, over])
+    report.table(["cost", "goal hidden, successes (mean)", "goal hidden, failures (mean)", "failures with over half hidden"], hidden_rows)
+    if config.get("gifs", True):
+        report.heading("Example episodes")
+        report.paragraph("Left: the observation with the goal image blended in; right: the goal image.")
+        for index in _examples(per_cost):
+            for name, r in per_cost.items():
+                gif = out / name / f"episode-{r['seeds'][index]:05d}.gif"
+                if not gif.is_file():
+                    continue
+                frames = np.asarray(iio.imread(gif, index=None))[..., :3]
+                outcome = "success" if r["success"][index] else "failure"
+                report.gif(
+                    frames, f"{name}_{r['seeds'][index]}",
+                    caption=f"{name} cost, instance {r['seeds'][index]}: {outcome}, "
+                    f"{100 * r['final_distances'][index]:.1f} cm",
+                    fps=3.0,
+                )
+    return report.write()

@@ -1,0 +1,116 @@
+"""The cost study: both costs on the same push instances with ground-truth dynamics, resumable."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+import yaml
+from pydantic import ValidationError
+from typer.testing import CliRunner
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from rac_core.config import ConfigError  # noqa: E402
+from rac_core.eval.cost_isolation import CostIsolationConfig, controller_config, load_study_config, run_cost_isolation  # noqa: E402
+
+TINY = dict(
+    episodes=2,
+    steps=2,
+    planner={"kind": "cem", "samples": 6, "elites": 2, "iterations": 1, "horizon": 2},
+    threads=1,
+)
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory) -> tuple[CostIsolationConfig, Path, dict]:
+    out = tmp_path_factory.mktemp("cost_isolation")
+    config = CostIsolationConfig(**TINY)
+    return config, out, run_cost_isolation(config, out, progress=False)
+
+
+def test_writes_results_plot_report_and_episodes(study) -> None:
+    config, out, results = study
+    assert json.loads((out / "results.json").read_text()) == results
+    assert results["instances"] == 2 and set(results["costs"]) == {"ra", "pixel"}
+    for name, r in results["costs"].items():
+        assert r["episodes"] == 2 and len(r["final_distances"]) == 2 and len(r["success"]) == 2
+        low, high = r["success_ci95"]
+        assert 0.0 <= low <= r["success_rate"] <= high <= 1.0
+        episodes = sorted((out / name).glob("episode-*.json"))
+        assert [p.name for p in episodes] == ["episode-00000.json", "episode-00001.json"]
+        for path in episodes:
+            episode = json.loads(path.read_text())
+            assert len(episode["actions"]) == 2 and episode["task"] == "push"
+            assert all(abs(a) <= config.action_bound + 1e-6 for action in episode["actions"] for a in action)
+        assert (out / name / "episode-00000.gif").is_file()
+        assert len(r["goal_hidden"]) == 2 and all(0.0 <= h <= 1.0 for h in r["goal_hidden"] + r["object_hidden"])
+    assert results["costs"]["ra"]["seeds"] == results["costs"]["pixel"]["seeds"] == [0, 1]
+    starts = {
+        name: [json.loads((out / name / f"episode-{s:05d}.json").read_text())["start_distance"] for s in (0, 1)]
+        for name in ("ra", "pixel")
+    }
+    assert starts["ra"] == starts["pixel"]  # the same instances
+    assert (out / "final_distances.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    report = (out / "report.md").read_text()
+    assert "| ra |" in report and "| pixel |" in report and "final_distances" in report and "goal hidden" in report
+    assert (out / "report.html").is_file() and list((out / "assets").glob("*.gif"))
+
+
+def test_rerun_resumes_without_planning(study, monkeypatch) -> None:
+    config, out, results = study
+    episodes = sorted(out.glob("*/episode-*.json"))
+    mtimes = {p: p.stat().st_mtime_ns for p in episodes}
+
+    def no_planning(*args, **kwargs):
+        raise AssertionError("a finished episode was run again")
+
+    monkeypatch.setattr("rac_core.control.episodes.run_episode", no_planning)
+    again = run_cost_isolation(config, out, progress=False)
+    assert again["costs"] == results["costs"]
+    assert {p: p.stat().st_mtime_ns for p in episodes} == mtimes
+
+
+def test_cli_runs_from_yaml_and_resumes(study, tmp_path, monkeypatch) -> None:
+    from rac_core.cli import app
+
+    config, out, _ = study
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump({**config.model_dump(mode="json"), "episodes": 5}))
+    monkeypatch.setattr("rac_core.control.episodes.run_episode", lambda *a, **k: pytest.fail("re-planned"))
+    result = CliRunner().invoke(app, ["experiment", "cost-isolation", "--config", str(path), "--out", str(out), "--episodes", "2"])
+    assert result.exit_code == 0, result.output
+    assert "ra: " in result.output and "pixel: " in result.output and "95% CI" in result.output
+
+
+def test_other_settings_in_the_same_folder_are_refused(study) -> None:
+    config, out, _ = study
+    with pytest.raises(ValueError, match="other settings.*success_threshold"):
+        run_cost_isolation(config.model_copy(update={"success_threshold": 0.02}), out, progress=False)
+
+
+def test_bad_values_give_clear_errors(tmp_path) -> None:
+    with pytest.raises(ValidationError, match="episodes"):
+        CostIsolationConfig(episodes=0)
+    with pytest.raises(ValidationError, match="cost name"):
+        CostIsolationConfig(costs={"a/b": {"kind": "ra"}})
+    with pytest.raises(ValidationError, match="must be a section with a kind"):
+        CostIsolationConfig(costs={"ra": {"ee_weight": 0.0}})
+    with pytest.raises(ConfigError, match="planner.samples"):
+        run_cost_isolation(CostIsolationConfig(planner={"kind": "cem", "samples": 0}), tmp_path / "bad", progress=False)
+    assert not (tmp_path / "bad").exists()  # nothing ran
+    path = tmp_path / "study.yaml"
+    path.write_text("episodes: many\n")
+    with pytest.raises(ValidationError, match="episodes"):
+        load_study_config(path)
+    with pytest.raises(FileNotFoundError):
+        load_study_config(tmp_path / "missing.yaml")
+
+
+def test_controller_config_uses_ground_truth_dynamics() -> None:
+    section = controller_config(CostIsolationConfig(), "ra")
+    assert section["world_model"]["kind"] == "simulator"
+    assert section["cost"] == {"kind": "ra", "ee_weight": 0.0}
+    assert section["action"] == {"low": [-0.03, -0.03], "high": [0.03, 0.03]}

@@ -6,7 +6,7 @@ source: [so101]                 # world models are trained on SO-101 data only
 targets: [franka, ur5]          # zero-shot: evaluation data and control, never training
 models: [vf, vf_state, ra]      # Table 1 rows
 collect: {episodes: 600, eval_episodes: 20, length: 30}
-train: {preset: cpu, steps: 3000, batch_size: 16, lr: 0.001, schedule_k: 300}
+train: {preset: cpu, steps: 3000, batch_size: 16, lr: 0.001, schedule_k: 300, occluder_probability: 0.5}
 samples: 3                      # best of 3 sampled futures
 variants:                       # appendix: appearance and morphology changes of the source robot
   - {name: so101-recoloured, robot: so101, variant: {name: recoloured, colour: [0.15, 0.25, 0.8, 1.0]}}

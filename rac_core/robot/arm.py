@@ -50,12 +50,13 @@ class RobotConfig(ComponentConfig):
 
     Attributes:
         variant: optional colour / link-length change, applied to the simulated robot and its masks.
-        mask_point_spacing_px: surface point spacing of the torch mask renderer (smaller: finer, slower).
+        mask_point_spacing_px: surface point spacing of the torch mask renderer (smaller: finer,
+            slower); default: the robot's own (:attr:`RobotSpec.mask_point_spacing_px`).
         ik_iterations: IK iterations per attempt.
     """
 
     variant: VariantConfig | None = None
-    mask_point_spacing_px: float = Field(0.5, gt=0)
+    mask_point_spacing_px: float | None = Field(None, gt=0)
     ik_iterations: int = Field(60, ge=1)
 
 
@@ -76,7 +77,7 @@ class ArmRobot:
         variant: RobotVariant | None = None,
         *,
         device: torch.device | str = "cpu",
-        mask_point_spacing_px: float = 0.5,
+        mask_point_spacing_px: float | None = None,
         ik_iterations: int = 60,
     ) -> None:
         self.spec = spec
@@ -85,7 +86,7 @@ class ArmRobot:
         self.dof = spec.dof
         self.device = torch.device(device)
         self.kinematics = Kinematics.from_spec(spec, variant)
-        self.mask_point_spacing_px = mask_point_spacing_px
+        self.mask_point_spacing_px = mask_point_spacing_px or spec.mask_point_spacing_px
         self.ik_iterations = ik_iterations
         self._renderers: dict[tuple[Any, ...], TorchMaskRenderer] = {}
         self._gripper_open = torch.tensor(spec.gripper_open, dtype=torch.float64)

@@ -102,6 +102,10 @@ class RobotSpec:
             by a rotation of ``yaw`` about world z.
         push_height: end-effector z (world) used for pushing at a fixed height.
         yaw_limits: range of commanded yaw (radians); targets are clipped into it.
+        mask_point_spacing_px: default surface point spacing of its torch masks, pixels (see
+            :class:`rac_core.robot.mask_renderer.TorchMaskRenderer`): robots with fine gaps between
+            parts need 0.5; broad, smooth arms keep their accuracy at coarser spacing, for a
+            fraction of the planning time.
     """
 
     name: str
@@ -118,6 +122,7 @@ class RobotSpec:
     ee_down_rpy: tuple[float, float, float] = (3.141592653589793, 0.0, 0.0)
     push_height: float = 0.02
     yaw_limits: tuple[float, float] = (-1.5707963267948966, 1.5707963267948966)
+    mask_point_spacing_px: float = 0.5
     description: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:

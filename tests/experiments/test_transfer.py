@@ -63,3 +63,25 @@ def test_bad_experiment_configs_name_the_field(tmp_path: Path) -> None:
     assert "svg" in result.output and "episods" in result.output
     missing = CliRunner().invoke(app, ["experiment", "transfer", "--config", str(tmp_path / "nope.yaml")])
     assert missing.exit_code == 1 and "nope.yaml" in missing.output
+
+
+def test_variants_mixes_and_finetuning_add_rows_and_columns(tmp_path: Path) -> None:
+    from rac_core.experiments import TransferConfig, run_transfer
+
+    config = TransferConfig.model_validate(
+        {
+            **TINY,
+            "control": None,
+            "models": ["ra"],
+            "variants": [{"name": "so101-blue", "robot": "so101", "variant": {"name": "blue", "colour": [0.1, 0.2, 0.9, 1.0]}}],
+            "mixes": [["so101", "ur5"]],
+            "finetune": {"episodes": 5, "steps": 1},
+        }
+    )
+    results = run_transfer(config, tmp_path)
+    assert set(results.models) == {"RA", "RA (so101+ur5)", "RA (+5 franka)"}
+    assert list(results.prediction["sequences"]) == ["so101", "franka", "so101-blue"]
+    assert set(results.prediction["scores"]["world_psnr"]) == set(results.models)
+    assert results.control == []
+    names = [stage["stage"] for stage in results.stages]
+    assert "collect-ur5-train" in names and "collect-franka-train5" in names and "finetune-ra@so101-franka" in names

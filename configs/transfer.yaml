@@ -6,7 +6,7 @@ source: [so101]                 # world models are trained on SO-101 data only
 targets: [franka, ur5]          # zero-shot: evaluation data and control, never training
 models: [vf, vf_state, ra]      # Table 1 rows
 collect: {episodes: 600, eval_episodes: 20, length: 30}
-train: {preset: cpu, steps: 3000, batch_size: 16, lr: 0.001, schedule_k: 300, occluder_probability: 0.5}
+train: {preset: cpu, steps: 3000, batch_size: 16, lr: 0.001, schedule_k: 300}
 samples: 3                      # best of 3 sampled futures
 variants:                       # appendix: appearance and morphology changes of the source robot
   - {name: so101-recoloured, robot: so101, variant: {name: recoloured, colour: [0.15, 0.25, 0.8, 1.0]}}
@@ -16,7 +16,7 @@ finetune: {episodes: 200, steps: 1000, robots: [franka]}   # Table 3: few-shot f
 control:                        # Table 2: zero-shot Franka push, the same instances for every controller
   robots: [franka]
   task: push
-  episodes: 10
+  episodes: 20
   steps: 10
   controllers:
     - {world_model: vf_state, cost: pixel}

@@ -70,9 +70,9 @@ class TrainSettings(_Settings):
 
     The defaults fit a 2-core CPU: the ``cpu`` preset, a higher learning rate than the paper's
     3e-4 and a scheduled-sampling constant in the hundreds so multi-step training starts within
-    a few thousand steps (the paper's k = 4000 suits its 150k-step runs). Robot-aware models train
-    with occluder augmentation (:mod:`rac_core.training.augment`), which raised the zero-shot
-    Franka world PSNR of a 3000-step SO-101 model by 0.55 dB.
+    a few thousand steps (the paper's k = 4000 suits its 150k-step runs). Occluder augmentation
+    (:mod:`rac_core.training.augment`) is off: it raised the zero-shot Franka world PSNR of a
+    3000-step SO-101 RA model by 0.55 dB but lowered its Franka push success (2/6 against 5/6).
 
     Attributes:
         preset: ``cpu`` or ``paper``.
@@ -91,7 +91,7 @@ class TrainSettings(_Settings):
     batch_size: int = Field(16, ge=1)
     lr: float = Field(1e-3, gt=0)
     schedule_k: float = Field(300.0, gt=0)
-    occluder_probability: float = Field(0.5, ge=0.0, le=1.0)
+    occluder_probability: float = Field(0.0, ge=0.0, le=1.0)
     device: str = "cpu"
     extra: dict[str, Any] = Field(default_factory=dict)
 
@@ -136,7 +136,7 @@ class ControlSettings(_Settings):
     """
 
     task: str = "push"
-    episodes: int = Field(10, ge=1)
+    episodes: int = Field(20, ge=1)
     steps: int = Field(10, ge=1)
     controllers: list[ControllerChoice] = Field(default_factory=_default_controllers, min_length=1)
     planner: dict[str, Any] = Field(default_factory=_default_planner)
@@ -324,7 +324,7 @@ def _train(runner: StageRunner, config: TransferConfig, kind: str, data: list[St
     t = config.train
     settings = {"kind": kind, "preset": t.preset, "steps": t.steps, "batch_size": t.batch_size, "lr": t.lr,
                 "schedule_k": t.schedule_k, "device": t.device, "seed": config.seed, "action_dim": 2, **t.extra}
-    if kind == "ra":
+    if kind == "ra" and t.occluder_probability:
         settings["occluder_probability"] = t.occluder_probability
 
     def train_model(folder: Path) -> dict:

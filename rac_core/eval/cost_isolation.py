@@ -30,7 +30,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from rac_core.config import CameraConfig
-from rac_core.io import atomic_write_bytes, atomic_write_text
+from rac_core.io import atomic_write_bytes, atomic_write_text, read_yaml_mapping
 
 __all__ = ["CostIsolationConfig", "controller_config", "load_study_config", "run_cost_isolation", "write_report"]
 
@@ -116,14 +116,7 @@ def load_study_config(path: Path, **overrides: Any) -> CostIsolationConfig:
         FileNotFoundError: no such file.
         ValueError: not a YAML mapping, or invalid values (pydantic's message names the fields).
     """
-    import yaml
-
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"study config not found: {path}")
-    data = yaml.safe_load(path.read_text()) or {}
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
+    data = read_yaml_mapping(path, "study config")
     data.update({k: v for k, v in overrides.items() if v is not None})
     return CostIsolationConfig.model_validate(data)
 

@@ -12,20 +12,14 @@ from rich.console import Console
 
 from rac_core.experiments.transfer import TransferConfig, run_transfer
 from rac_core.experiments.transfer_report import summary_lines, write_transfer_report
-from rac_core.io import atomic_write_text
+from rac_core.io import atomic_write_text, read_yaml_mapping
 
 __all__ = ["run_experiment", "load_transfer_config"]
 
 
 def load_transfer_config(path: Path | None, **overrides: object) -> TransferConfig:
     """A :class:`TransferConfig` from a YAML file (or the defaults) with top-level overrides."""
-    fields: dict = {}
-    if path is not None:
-        if not path.is_file():
-            raise FileNotFoundError(f"experiment config not found: {path}")
-        fields = yaml.safe_load(path.read_text()) or {}
-        if not isinstance(fields, dict):
-            raise ValueError(f"{path}: an experiment config is a mapping of fields, got {type(fields).__name__}")
+    fields = read_yaml_mapping(path, "experiment config") if path is not None else {}
     fields.update({k: v for k, v in overrides.items() if v is not None})
     return TransferConfig.model_validate(fields)
 

@@ -20,11 +20,13 @@ cost a few microseconds per call, a handful of calls per CEM iteration. Each row
 work) after one warm-up step.
 
 World models: ``static`` (no work: the share outside it is the whole overhead), ``simulator``
-(ground-truth MuJoCo, :mod:`rac_core.world_models.simulator`) and, given ``--checkpoint``, the
-learned ``ra`` model. Budgets: the paper's CEM (300 samples x 10 iterations, top 10) and the budget
-of the cost study (100 x 3, top 10).
+(ground-truth MuJoCo, :mod:`rac_core.world_models.simulator`), the learned ``ra`` model at the
+``cpu`` and ``paper`` presets with fresh weights (the forward pass costs the same trained or not)
+and, given ``--checkpoint``, a trained one. Budgets: the paper's CEM (300 samples x 10 iterations,
+top 10) and the budget of the cost study and the paper's zero-shot Franka runs (100 x 3, top 10).
 
     python benchmarks/bench_planning_overhead.py --checkpoint runs/ra/checkpoint.pt
+    python benchmarks/bench_planning_overhead.py --models "ra cpu" "ra paper" --budgets "study (100 x 3)"
     python benchmarks/bench_planning_overhead.py --append benchmarks/RESULTS.md
 """
 
@@ -137,16 +139,26 @@ def breakdown(config: dict[str, Any], repeats: int) -> tuple[dict[str, float], f
     return {p: statistics.median(r[p] for r, _ in rows) for p in PARTS}, median_total, evaluations
 
 
-def world_models(checkpoint: Path | None) -> dict[str, dict[str, Any]]:
-    models: dict[str, dict[str, Any]] = {"static": {"kind": "static"}, "simulator": {"kind": "simulator"}}
+# Timing does not depend on the weights, so the learned rows use freshly initialised networks of
+# each preset; --checkpoint adds a trained model.
+WORLD_MODELS: dict[str, dict[str, Any]] = {
+    "static": {"kind": "static"},
+    "simulator": {"kind": "simulator"},
+    "ra cpu": {"kind": "ra", "preset": "cpu"},
+    "ra paper": {"kind": "ra", "preset": "paper"},
+}
+
+
+def world_models(names: list[str], checkpoint: Path | None) -> dict[str, dict[str, Any]]:
+    models = {name: WORLD_MODELS[name] for name in names}
     if checkpoint is not None:
         if not checkpoint.is_file():
             raise SystemExit(f"checkpoint not found: {checkpoint}")
-        models["ra (learned)"] = {"kind": "ra", "checkpoint": str(checkpoint)}
+        models["ra (trained)"] = {"kind": "ra", "checkpoint": str(checkpoint)}
     return models
 
 
-def run(checkpoint: Path | None, repeats: int) -> str:
+def run(models: dict[str, dict[str, Any]], budgets: list[str], repeats: int) -> str:
     base = yaml.safe_load(CONFIG.read_text())
     lines = [
         "| world model | budget | candidates / step | step s | "
@@ -154,9 +166,9 @@ def run(checkpoint: Path | None, repeats: int) -> str:
         + " | outside the world model |",
         "|---|---|---|---|" + "---|" * len(PARTS) + "---|",
     ]
-    for wm_name, wm in world_models(checkpoint).items():
-        for budget_name, planner in BUDGETS.items():
-            config = {**base, "world_model": wm, "planner": planner}
+    for wm_name, wm in models.items():
+        for budget_name in budgets:
+            config = {**base, "world_model": wm, "planner": BUDGETS[budget_name]}
             parts, total, evaluations = breakdown(config, repeats)
             outside = 1.0 - parts["world model"] / total
             cells = " | ".join(f"{parts[p]:.3f} ({100 * parts[p] / total:.0f}%)" for p in PARTS)
@@ -167,7 +179,9 @@ def run(checkpoint: Path | None, repeats: int) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", type=Path, help="a learned ra world model checkpoint (64 x 48, 2-D actions)")
+    parser.add_argument("--checkpoint", type=Path, help="also time a trained ra world model (64 x 48, 2-D actions)")
+    parser.add_argument("--models", nargs="+", choices=list(WORLD_MODELS), default=list(WORLD_MODELS), help="world models to time")
+    parser.add_argument("--budgets", nargs="+", choices=list(BUDGETS), default=list(BUDGETS), help="CEM budgets to time")
     parser.add_argument("--repeats", type=int, default=3, help="timed planning steps per row (the median is reported)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is faster when other jobs share the cores)")
     parser.add_argument("--append", type=Path, help="append the section to this markdown file")
@@ -175,7 +189,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
 
     load = os.getloadavg()[0]
-    table = run(args.checkpoint, args.repeats)
+    table = run(world_models(args.models, args.checkpoint), args.budgets, args.repeats)
     date = datetime.datetime.now(datetime.timezone.utc).strftime("%a %b %d %H:%M:%S UTC %Y")
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=REPO).stdout.strip()
     command = "python " + " ".join(sys.argv)

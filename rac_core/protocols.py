@@ -113,10 +113,16 @@ class Prediction:
     Attributes:
         images: [B, T, V, 3, H, W] float predicted images in [0, 1].
         robot: the robot rollout the prediction was conditioned on (masks, ee poses).
+        start_images: optional [V, 3, H, W] float observed images the rollout starts from; the
+            controller sets them (with ``start_masks``) so costs can tell what the camera saw of
+            pixels the predicted robot hides (see :func:`rac_core.occlusion.fill_hidden_pixels`).
+        start_masks: optional [V, H, W] bool robot pixels of ``start_images``.
     """
 
     images: torch.Tensor
     robot: RobotRollout
+    start_images: torch.Tensor | None = None
+    start_masks: torch.Tensor | None = None
 
 
 @dataclass(frozen=True)

@@ -49,6 +49,31 @@ def test_controller_plans_a_push_step_in_the_simulator() -> None:
     env.close()
 
 
+def test_costs_see_the_observed_start_frame_and_its_robot_mask() -> None:
+    from rac_core.images import to_model
+    from rac_core.sim.env import TabletopEnv
+    from rac_core.sim.tasks import PushTask
+
+    controller = rac_core.build(small())
+    seen = []
+
+    def recording_cost(prediction, goal):
+        seen.append(prediction)
+        return prediction.images.mean(dim=(1, 2, 3, 4, 5))
+
+    controller.cost = recording_cost
+    env = TabletopEnv(controller.robot.spec)
+    task = PushTask()
+    instance = task.sample(0, controller.robot.spec.push_height)
+    observation = task.reset(env, instance).to_observation()
+    controller.plan(observation, task.goal(env, instance))
+    env.close()
+    prediction = seen[0]
+    torch.testing.assert_close(prediction.start_images, to_model(observation.images))
+    assert prediction.start_masks.dtype == torch.bool and prediction.start_masks.shape == (1, 48, 64)
+    assert 0 < int(prediction.start_masks.sum()) < 48 * 64  # the robot is in view
+
+
 def test_world_model_action_dim_must_match_the_action_space() -> None:
     with pytest.raises(BuildError, match="takes 5-D actions but the action space has 2 dimensions"):
         rac_core.build(small(world_model={"kind": "static", "action_dim": 5}))

@@ -9,6 +9,7 @@ import torch
 
 from rac_core.camera import Camera
 from rac_core.config import ControllerConfig
+from rac_core.images import to_model
 from rac_core.protocols import ActionBounds, Cost, Goal, Objective, Observation, Planner, RobotModel, WorldModel
 
 __all__ = ["Controller", "PlanStep"]
@@ -73,11 +74,18 @@ class Controller:
             state = observation.robot_state
             masks = self.robot.masks(state.joint_positions[None], state.gripper.reshape(1), self.cameras)[0]
             observation = replace(observation, robot_masks=masks)
+        start_images = to_model(observation.images)
+        start_masks = observation.robot_masks.bool()
 
         @torch.no_grad()
         def evaluate(actions: torch.Tensor) -> torch.Tensor:
             robot = self.robot.rollout(observation.robot_state, actions, self.cameras)
             prediction = self.world_model.predict(observation, actions, robot)
+            prediction = replace(
+                prediction,
+                start_images=start_images.to(prediction.images.device, prediction.images.dtype),
+                start_masks=start_masks.to(prediction.images.device),
+            )
             return self.cost(prediction, goal)
 
         return evaluate

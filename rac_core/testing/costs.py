@@ -26,7 +26,8 @@ def make_prediction(
     mask_fraction: float = 0.3,
     joints: int = 7,
 ) -> Prediction:
-    """Random prediction: images ``[B, T, V, 3, H, W]`` in [0, 1], masks covering ~``mask_fraction``."""
+    """Random prediction: images ``[B, T, V, 3, H, W]`` in [0, 1], masks covering ~``mask_fraction``,
+    and a random observed start frame ``[V, 3, H, W]`` with its robot mask ``[V, H, W]``."""
     images = torch.rand(batch, steps, views, 3, height, width, generator=generator)
     masks = torch.rand(batch, steps, views, height, width, generator=generator) < mask_fraction
     ee_pose = torch.rand(batch, steps, 4, generator=generator) * 0.3 - 0.15
@@ -37,7 +38,9 @@ def make_prediction(
         masks=masks,
         reachable=torch.ones(batch, steps, dtype=torch.bool),
     )
-    return Prediction(images=images, robot=robot)
+    start_images = torch.rand(views, 3, height, width, generator=generator)
+    start_masks = torch.rand(views, height, width, generator=generator) < mask_fraction
+    return Prediction(images=images, robot=robot, start_images=start_images, start_masks=start_masks)
 
 
 def make_goal(generator: torch.Generator, views: int, height: int, width: int) -> Goal:
@@ -59,6 +62,8 @@ def _candidate(prediction: Prediction, index: int) -> Prediction:
             robot.masks[keep],
             robot.reachable[keep],
         ),
+        start_images=prediction.start_images,
+        start_masks=prediction.start_masks,
     )
 
 

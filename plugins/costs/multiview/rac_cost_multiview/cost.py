@@ -14,6 +14,7 @@ from pydantic import (
     field_validator,
 )
 
+from rac_core.occlusion import fill_hidden_pixels
 from rac_core.protocols import Cost, Goal, Prediction, RobotRollout
 from rac_core.registry import BuildContext, ComponentConfig, Registry
 
@@ -131,6 +132,10 @@ class MultiviewCost:
         # Fold the scored steps into the batch: the inner cost sees [B * S, 1, 1, ...] per view, so it is
         # called once per view whatever its own notion of steps.
         steps = slice(-1, None) if self.steps == "last" else slice(None)
+        if getattr(self.inner, "fills_hidden", False):
+            # Filling looks back along the whole rollout, which folding the steps would cut; filled
+            # predictions fill to themselves, so the inner cost's own fill changes nothing.
+            prediction = fill_hidden_pixels(prediction)
         folded = _fold_steps(prediction, steps)
         S = folded.images.shape[0] // B
         per_view = torch.stack(
@@ -157,6 +162,8 @@ def _fold_steps(prediction: Prediction, steps: slice) -> Prediction:
             masks=fold(robot.masks),
             reachable=fold(robot.reachable),
         ),
+        start_images=prediction.start_images,
+        start_masks=prediction.start_masks,
     )
 
 
@@ -167,6 +174,8 @@ def _view(prediction: Prediction, v: int) -> Prediction:
         robot=RobotRollout(
             robot.ee_pose, robot.ee_state, robot.joint_positions, robot.masks[:, :, v : v + 1], robot.reachable
         ),
+        start_images=None if prediction.start_images is None else prediction.start_images[v : v + 1],
+        start_masks=None if prediction.start_masks is None else prediction.start_masks[v : v + 1],
     )
 
 

@@ -121,3 +121,20 @@ def test_inner_kinds_come_from_the_registry_in_the_validation_context():
 
     with pytest.raises(ValidationError, match="no cost kinds are installed"):
         MultiviewCostConfig.model_validate({"inner": {"kind": "ra"}}, context={"registry": Registry()})
+
+
+class TestMultiviewRobotAwareLastSeenAllSteps(CostContract):
+    kind = "multiview"
+    config = {"inner": {"kind": "ra", "hidden": "last_seen"}, "steps": "all"}
+    views = 2
+
+
+def test_multiview_last_seen_looks_back_along_the_whole_rollout(data):
+    prediction, goal = data
+    per_view = []
+    for v in range(2):
+        one, one_goal = _single_view(prediction, goal, v)
+        one.start_images, one.start_masks = prediction.start_images[v : v + 1], prediction.start_masks[v : v + 1]
+        per_view.append(RobotAwareCost(hidden="last_seen")(one, one_goal))
+    cost = _build(inner={"kind": "ra", "hidden": "last_seen"})(prediction, goal)
+    torch.testing.assert_close(cost, (per_view[0] + per_view[1]) / 2)

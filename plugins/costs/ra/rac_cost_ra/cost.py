@@ -8,12 +8,14 @@ import torch
 from pydantic import Field
 
 from rac_core.images import goal_images_for
+from rac_core.occlusion import fill_hidden_pixels
 from rac_core.protocols import Goal, Prediction
 from rac_core.registry import BuildContext, ComponentConfig
 
 __all__ = ["RobotAwareCostConfig", "RobotAwareCost"]
 
 Steps = Literal["last", "all"]
+Hidden = Literal["exclude", "last_seen"]
 
 
 class RobotAwareCostConfig(ComponentConfig):
@@ -23,11 +25,16 @@ class RobotAwareCostConfig(ComponentConfig):
         ee_weight: weight of the end-effector term; 0 (pushing) gives the world-only cost, > 0 needs
             goals with an ``ee_pose``.
         steps: ``"last"`` scores the final predicted step only; ``"all"`` sums the per-step costs.
+        hidden: world pixels under the predicted robot: ``"exclude"`` drops them (the paper's
+            cost); ``"last_seen"`` scores them with the value they had when last visible
+            (:func:`rac_core.occlusion.fill_hidden_pixels`), so hiding the object or its goal
+            under the hand is no longer cheap; needs the controller's start frame.
     """
 
     kind: str = "ra"
     ee_weight: float = Field(0.0, ge=0.0)
     steps: Steps = "last"
+    hidden: Hidden = "exclude"
 
 
 class RobotAwareCost:
@@ -36,27 +43,38 @@ class RobotAwareCost:
     Per candidate and step the world term is the squared RGB error summed over world pixels, divided
     by ``3 x`` their number, i.e. the mean squared error over world pixels; with no robot and no
     exclusion mask it equals the ``pixel`` cost. World pixels are those outside both the predicted
-    robot mask and the goal's exclusion mask (the robot or a human arm in the goal image). A step
-    whose pixels are all excluded has a world term of 0. The robot term is the Euclidean distance
-    between predicted and goal end-effector positions (x, y, z), in metres.
+    robot mask and the goal's exclusion mask (the robot or a human arm in the goal image); with
+    ``hidden="last_seen"`` pixels under the predicted robot count with their last visible value
+    and only never-seen ones are dropped. A step whose pixels are all excluded has a world term
+    of 0. The robot term is the Euclidean distance between predicted and goal end-effector
+    positions (x, y, z), in metres.
     """
 
-    def __init__(self, ee_weight: float = 0.0, steps: Steps = "last") -> None:
+    def __init__(self, ee_weight: float = 0.0, steps: Steps = "last", hidden: Hidden = "exclude") -> None:
         if ee_weight < 0:
             raise ValueError(f"ee_weight must be >= 0, got {ee_weight}")
+        if hidden not in ("exclude", "last_seen"):
+            raise ValueError(f"hidden must be 'exclude' or 'last_seen', got {hidden!r}")
         self.ee_weight = ee_weight
         self.steps = steps
+        self.hidden = hidden
+
+    @property
+    def fills_hidden(self) -> bool:
+        """True when hidden pixels are filled over the whole rollout (a wrapping cost fills first)."""
+        return self.hidden == "last_seen"
 
     @classmethod
     def from_config(cls, config: RobotAwareCostConfig, context: BuildContext) -> "RobotAwareCost":
-        return cls(ee_weight=config.ee_weight, steps=config.steps)
+        return cls(ee_weight=config.ee_weight, steps=config.steps, hidden=config.hidden)
 
     def __call__(self, prediction: Prediction, goal: Goal) -> torch.Tensor:
         """Cost ``[B]``.
 
         Uses ``prediction.images [B, T, V, 3, H, W]``, ``prediction.robot.masks [B, T, V, H, W]``,
         ``prediction.robot.ee_pose [B, T, 4]`` (only when ``ee_weight > 0``) and the goal's
-        ``images [V, H, W, 3]``, ``exclusion_mask [V, H, W]`` and ``ee_pose [4]``.
+        ``images [V, H, W, 3]``, ``exclusion_mask [V, H, W]`` and ``ee_pose [4]``; with
+        ``hidden="last_seen"`` also ``prediction.start_images`` and ``start_masks``.
         """
         images = prediction.images
         target = goal_images_for(images, goal.images)  # [V, 3, H, W]
@@ -66,6 +84,9 @@ class RobotAwareCost:
                 f"robot masks have shape {tuple(masks.shape)} but predicted images {tuple(images.shape)} "
                 f"need masks [B, T, V, H, W] = {list(images.shape[:3] + images.shape[4:])}"
             )
+        if self.fills_hidden:
+            prediction = fill_hidden_pixels(prediction)
+            images, masks = prediction.images, prediction.robot.masks
         steps = slice(-1, None) if self.steps == "last" else slice(None)
         images, excluded = images[:, steps], masks[:, steps].bool()
         if goal.exclusion_mask is not None:

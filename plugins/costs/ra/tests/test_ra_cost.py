@@ -130,3 +130,52 @@ def test_exclusion_mask_shape_mismatch_is_a_value_error(data):
 def test_config_rejects_negative_ee_weight():
     with pytest.raises(ValidationError, match="ee_weight"):
         RobotAwareCostConfig(ee_weight=-1.0)
+
+
+class TestRobotAwareCostLastSeen(CostContract):
+    kind = "ra"
+    config = {"hidden": "last_seen", "steps": "all"}
+    views = 2
+
+
+def _occlusion_case():
+    """Candidate 0 leaves the world as observed and hides the object's start and goal spots under
+    the robot; candidate 1 moves the object to the goal and shows it. One view, 4x4 pixels."""
+    prediction = make_prediction(torch.Generator().manual_seed(0), 2, 1, 1, 4, 4)
+    start = torch.zeros(1, 3, 4, 4)
+    start[..., 0, 0] = 1.0  # the object, seen at its start
+    goal_image = torch.zeros(1, 3, 4, 4)
+    goal_image[..., 3, 3] = 1.0  # where the goal wants it
+    prediction.start_images, prediction.start_masks = start, torch.zeros(1, 4, 4, dtype=torch.bool)
+    prediction.images = torch.stack([torch.zeros(1, 1, 3, 4, 4), goal_image[None]])
+    masks = torch.zeros(2, 1, 1, 4, 4, dtype=torch.bool)
+    masks[0, ..., 0, 0] = masks[0, ..., 3, 3] = True
+    prediction.robot.masks = masks
+    goal = Goal(images=(goal_image * 255).round().to(torch.uint8).movedim(1, -1))
+    return prediction, goal
+
+
+def test_hiding_the_object_under_the_robot_is_free_when_hidden_pixels_are_excluded():
+    prediction, goal = _occlusion_case()
+    cost = RobotAwareCost(hidden="exclude")(prediction, goal)
+    assert cost[0] <= cost[1]
+
+
+def test_hiding_the_object_under_the_robot_costs_with_last_seen_pixels():
+    prediction, goal = _occlusion_case()
+    cost = RobotAwareCost(hidden="last_seen")(prediction, goal)
+    assert cost[1] < cost[0]
+    # The start spot still shows the object and the goal spot still shows table: 2 wrong pixels of 16.
+    torch.testing.assert_close(cost[0], torch.tensor(2 / 16))
+
+
+def test_last_seen_without_a_start_frame_says_what_is_missing(data):
+    prediction, goal = data
+    prediction.start_images = None
+    with pytest.raises(ValueError, match="start_images"):
+        RobotAwareCost(hidden="last_seen")(prediction, goal)
+
+
+def test_unknown_hidden_mode_is_rejected():
+    with pytest.raises(ValidationError, match="hidden"):
+        RobotAwareCostConfig(hidden="blur")

@@ -1,0 +1,60 @@
+"""World pixels the robot hides: fill them with what the camera saw there last.
+
+A robot-aware cost that simply drops the pixels under the predicted robot has a blind spot: a plan
+that parks the hand over the object, or over the spot where the goal wants it, hides exactly the
+pixels that disagree with the goal and so looks cheap. Assuming the world under the robot stays as
+it was last seen (object permanence) removes that minimum without looking at robot pixels: each
+hidden pixel takes its value from the latest earlier frame in which it was visible, the observed
+start frame included, and only pixels never seen stay excluded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import torch
+
+from rac_core.protocols import Prediction
+
+__all__ = ["fill_hidden_pixels"]
+
+
+def fill_hidden_pixels(prediction: Prediction) -> Prediction:
+    """The prediction with robot-hidden pixels filled from their last visible value.
+
+    Needs ``prediction.start_images [V, 3, H, W]`` and ``prediction.start_masks [V, H, W]`` (the
+    observed frame and its robot mask, set by :class:`rac_core.control.Controller`). Returns a
+    prediction whose ``images [B, T, V, 3, H, W]`` hold, at each pixel the robot hides at step t,
+    the value of the latest visible step before t (or of the start frame), and whose
+    ``robot.masks [B, T, V, H, W]`` mark only the pixels not visible at any step up to t nor at the
+    start. Filling a filled prediction changes nothing.
+
+    Raises:
+        ValueError: the start frame or its mask is missing or does not match the prediction.
+    """
+    images, masks = prediction.images, prediction.robot.masks
+    start, start_masks = prediction.start_images, prediction.start_masks
+    if start is None or start_masks is None:
+        raise ValueError(
+            "filling hidden pixels needs the observed start frame: Prediction.start_images and "
+            "Prediction.start_masks are None (rac_core.control.Controller sets them)"
+        )
+    if tuple(start.shape) != tuple(images.shape[2:]):
+        raise ValueError(
+            f"Prediction.start_images has shape {tuple(start.shape)}, expected [V, 3, H, W] = {list(images.shape[2:])}"
+        )
+    if tuple(start_masks.shape) != tuple(masks.shape[2:]):
+        raise ValueError(
+            f"Prediction.start_masks has shape {tuple(start_masks.shape)}, expected [V, H, W] = {list(masks.shape[2:])}"
+        )
+    seen = start.to(images.device, images.dtype).expand(images.shape[0], *start.shape)  # [B, V, 3, H, W]
+    unseen = start_masks.to(masks.device).bool().expand(masks.shape[0], *start_masks.shape)  # [B, V, H, W]
+    filled, never_seen = [], []
+    for t in range(images.shape[1]):
+        hidden = masks[:, t].bool()
+        seen = torch.where(hidden.unsqueeze(2), seen, images[:, t])
+        unseen = unseen & hidden
+        filled.append(seen)
+        never_seen.append(unseen)
+    robot = replace(prediction.robot, masks=torch.stack(never_seen, dim=1))
+    return replace(prediction, images=torch.stack(filled, dim=1), robot=robot)

@@ -21,16 +21,14 @@ five warm-started steps (a constant target); on the blob after one cold step (a 
 from __future__ import annotations
 
 import argparse
-import datetime
-import platform
 import statistics
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
 
 import torch
 
+from _sections import emit, header
 from rac_core.protocols import ActionBounds, Objective
 from rac_planner_cem import CemConfig, CemPlanner
 from rac_planner_mppi import MppiConfig, MppiPlanner
@@ -181,23 +179,13 @@ def main() -> None:
     torch.set_num_threads(2)
 
     table = run(args.steps, args.seeds)
-    date = datetime.datetime.now(datetime.timezone.utc).strftime("%a %b %d %H:%M:%S UTC %Y")
-    command = "python " + " ".join(sys.argv)
-    section = (
-        "## Planner step time (synthetic objective)\n\n"
-        f"- date: {date}\n- command: `{command}`\n"
-        f"- machine: 2-core CPU ({platform.processor() or platform.machine()}), torch {torch.__version__}, "
-        f"{torch.get_num_threads()} threads\n"
-        f"- fastest of {args.steps} warm-started steps, horizon {HORIZON}, 2-D actions in [-0.05, 0.05]; "
+    head = header(
+        "Planner step time (synthetic objective)",
+        f"fastest of {args.steps} warm-started steps, horizon {HORIZON}, 2-D actions in [-0.05, 0.05]; "
         "quality is the plan's cost / the mean cost of uniformly random sequences (lower is better), "
-        f"median of {args.seeds} seeds\n\n"
-        f"{table}\n"
+        f"median of {args.seeds} seeds",
     )
-    print(section)
-    if args.append:
-        with args.append.open("a") as f:
-            f.write("\n" + section)
-
+    emit(f"{head}\n{table}\n", args.append)
 
 if __name__ == "__main__":
     main()

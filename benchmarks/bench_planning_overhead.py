@@ -23,7 +23,9 @@ World models: ``static`` (no work: the share outside it is the whole overhead), 
 (ground-truth MuJoCo, :mod:`rac_core.world_models.simulator`), the learned ``ra`` model at the
 ``cpu`` and ``paper`` presets with fresh weights (the forward pass costs the same trained or not)
 and, given ``--checkpoint``, a trained one. Budgets: the paper's CEM (300 samples x 10 iterations,
-top 10) and the budget of the cost study and the paper's zero-shot Franka runs (100 x 3, top 10).
+top 10), the budget of the cost study and the paper's zero-shot Franka runs (100 x 3, top 10), the
+cheaper iCEM budget of the cost study (50 x 3, top 5, coloured noise beta 2, 30 % elite carry-over,
+best sequence kept) and MPPI with as many candidates as the study budget (100 x 3).
 
     python benchmarks/bench_planning_overhead.py --checkpoint runs/ra/checkpoint.pt
     python benchmarks/bench_planning_overhead.py --models "ra cpu" "ra paper" --budgets "study (100 x 3)"
@@ -33,12 +35,8 @@ top 10) and the budget of the cost study and the paper's zero-shot Franka runs (
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
-import platform
 import statistics
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -49,6 +47,7 @@ import torch  # noqa: E402
 import yaml  # noqa: E402
 
 import rac_core  # noqa: E402
+from _sections import emit, header  # noqa: E402
 from rac_core.control.episodes import environment_for, make_task, sample_instance  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -56,6 +55,11 @@ CONFIG = REPO / "configs" / "push_franka.yaml"
 BUDGETS = {
     "paper (300 x 10)": {"kind": "cem", "samples": 300, "elites": 10, "iterations": 10, "horizon": 5},
     "study (100 x 3)": {"kind": "cem", "samples": 100, "elites": 10, "iterations": 3, "horizon": 5},
+    "icem (50 x 3)": {
+        "kind": "cem", "samples": 50, "elites": 5, "iterations": 3, "horizon": 5,
+        "beta": 2.0, "carry_over": 0.3, "keep_best": True,
+    },
+    "mppi (100 x 3)": {"kind": "mppi", "samples": 100, "iterations": 3, "horizon": 5},
 }
 PARTS = ("P_r IK", "P_r masks", "world model", "cost", "planner + rest")
 
@@ -181,7 +185,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", type=Path, help="also time a trained ra world model (64 x 48, 2-D actions)")
     parser.add_argument("--models", nargs="+", choices=list(WORLD_MODELS), default=list(WORLD_MODELS), help="world models to time")
-    parser.add_argument("--budgets", nargs="+", choices=list(BUDGETS), default=list(BUDGETS), help="CEM budgets to time")
+    parser.add_argument("--budgets", nargs="+", choices=list(BUDGETS), default=list(BUDGETS), help="planner budgets to time")
     parser.add_argument("--repeats", type=int, default=3, help="timed planning steps per row (the median is reported)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is faster when other jobs share the cores)")
     parser.add_argument("--append", type=Path, help="append the section to this markdown file")
@@ -190,23 +194,13 @@ def main() -> None:
 
     load = os.getloadavg()[0]
     table = run(world_models(args.models, args.checkpoint), args.budgets, args.repeats)
-    date = datetime.datetime.now(datetime.timezone.utc).strftime("%a %b %d %H:%M:%S UTC %Y")
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=REPO).stdout.strip()
-    command = "python " + " ".join(sys.argv)
-    section = (
-        "## Planning step breakdown (P_r, world model, cost, planner)\n\n"
-        f"- date: {date}, commit {commit or 'unknown'}\n- command: `{command}`\n"
-        f"- machine: {os.cpu_count()}-core CPU ({platform.processor() or platform.machine()}), torch {torch.__version__}, "
-        f"{torch.get_num_threads()} torch thread(s); load average {load:.1f} before, {os.getloadavg()[0]:.1f} after\n"
-        "- Franka push controller of `configs/push_franka.yaml` (one front camera 64 x 48, horizon 5), one cold "
-        f"planning step from push instance 0, median of {args.repeats} after a warm-up; percentages are shares of the step\n\n"
-        f"{table}\n"
+    head = header(
+        "Planning step breakdown (P_r, world model, cost, planner)",
+        f"load average {load:.1f} before, {os.getloadavg()[0]:.1f} after",
+        "Franka push controller of `configs/push_franka.yaml` (one front camera 64 x 48, horizon 5), one cold "
+        f"planning step from push instance 0, median of {args.repeats} after a warm-up; percentages are shares of the step",
     )
-    print(section)
-    if args.append:
-        with args.append.open("a") as f:
-            f.write("\n" + section)
-
+    emit(f"{head}\n{table}\n", args.append)
 
 if __name__ == "__main__":
     main()

@@ -10,10 +10,13 @@ goal_distance: 0.06       # metres (the paper's 10 cm push, scaled to the shared
 action_bound: 0.03        # metres per axis and action
 planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5}
 costs:
-  ra: {kind: ra, ee_weight: 0.0}
+  ra: {kind: ra, ee_weight: 0.0}                                  # the paper's cost: robot pixels dropped
+  ra_last_seen: {kind: ra, ee_weight: 0.0, hidden: last_seen}     # pixels under the robot keep their last visible value
   pixel: {kind: pixel}
 cameras:
-  - {name: front, width: 64, height: 48, eye: [0.32, 0.22, 0.38], target: [-0.04, 0.0, 0.03], fovy_deg: 55}
+  # The front camera zoomed onto the workspace (fovy 30 instead of 55): about 0.6 cm per pixel at the
+  # table instead of 1.2, so a 1 cm miss is visible to an image cost.
+  - {name: front, width: 64, height: 48, eye: [0.32, 0.22, 0.38], target: [-0.04, 0.0, 0.03], fovy_deg: 30}
 threads: 0                # simulator threads (0: one per CPU)
 device: cpu
 gifs: true

@@ -8,7 +8,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["atomic_path", "atomic_write_text", "atomic_write_bytes", "read_yaml_mapping"]
+__all__ = ["atomic_path", "atomic_write_text", "atomic_write_bytes", "encode_gif", "read_yaml_mapping"]
 
 
 @contextmanager
@@ -54,3 +54,16 @@ def read_yaml_mapping(path: str | Path, what: str) -> dict:
     if not isinstance(data, dict):
         raise ValueError(f"{path}: a {what} is a mapping of fields, got {type(data).__name__}")
     return data
+
+
+def encode_gif(frames, fps: float) -> bytes:
+    """``frames [T, H, W, 3]`` uint8 as a looping GIF at ``fps`` frames per second.
+
+    GIF keeps 256 colours per frame, and the encoder (Pillow's) merges identical consecutive frames
+    into one shown for their total time, so decoding may give fewer than T frames.
+    """
+    if not fps > 0:
+        raise ValueError(f"fps must be positive, got {fps!r}")
+    import imageio.v3 as iio
+
+    return iio.imwrite("<bytes>", frames, extension=".gif", duration=1000 / fps, loop=0)

@@ -16,7 +16,7 @@ import numpy as np
 
 from rac_core.control.controller import Controller
 from rac_core.eval.stats import wilson_interval
-from rac_core.io import atomic_path, atomic_write_text
+from rac_core.io import atomic_path, atomic_write_bytes, atomic_write_text, encode_gif
 from rac_core.protocols import Goal
 from rac_core.robot.spec import RobotSpec
 from rac_core.sim.env import EnvObservation, TabletopEnv
@@ -188,10 +188,7 @@ def episode_gif_frames(pictures: EpisodeFrames, scale: int = 4, goal_alpha: floa
 
 def write_gif(path: Path, frames: np.ndarray, fps: float = 3.0) -> None:
     """Write ``frames [T, H, W, 3]`` uint8 as a looping GIF, atomically."""
-    import imageio.v3 as iio
-
-    with atomic_path(path) as tmp:
-        iio.imwrite(tmp, frames, extension=".gif", duration=1000 / fps, loop=0)
+    atomic_write_bytes(path, encode_gif(frames, fps))
 
 
 def save_frames(path: Path, pictures: EpisodeFrames) -> None:

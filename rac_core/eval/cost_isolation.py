@@ -34,7 +34,7 @@ from rac_core.io import atomic_write_bytes, atomic_write_text, read_yaml_mapping
 
 __all__ = ["CostIsolationConfig", "controller_config", "load_study_config", "run_cost_isolation", "write_report"]
 
-PAPER = {"ra": 0.95, "pixel": 0.16}  # success rates in the paper's appendix (10 cm push, WidowX workspace)
+PAPER = {"ra": 0.95, "pixel": 0.16}  # success rates in the paper's appendix (10 cm push, simulated Fetch)
 
 
 def _default_planner() -> dict[str, Any]:
@@ -42,11 +42,17 @@ def _default_planner() -> dict[str, Any]:
 
 
 def _default_costs() -> dict[str, dict[str, Any]]:
-    return {"ra": {"kind": "ra", "ee_weight": 0.0}, "pixel": {"kind": "pixel"}}
+    return {
+        "ra": {"kind": "ra", "ee_weight": 0.0},
+        "ra_last_seen": {"kind": "ra", "ee_weight": 0.0, "hidden": "last_seen"},
+        "pixel": {"kind": "pixel"},
+    }
 
 
 def _default_cameras() -> list[CameraConfig]:
-    return [CameraConfig(name="front", eye=(0.32, 0.22, 0.38), target=(-0.04, 0.0, 0.03), fovy_deg=55.0)]
+    # The front camera zoomed onto the workspace: ~0.6 cm per pixel at the table (1.2 cm at fovy 55),
+    # so a 1 cm miss shows in the images.
+    return [CameraConfig(name="front", eye=(0.32, 0.22, 0.38), target=(-0.04, 0.0, 0.03), fovy_deg=30.0)]
 
 
 class CostIsolationConfig(BaseModel):
@@ -137,19 +143,27 @@ def controller_config(config: CostIsolationConfig, cost: str) -> dict[str, Any]:
 
 
 def _check_resumable(config: CostIsolationConfig, out: Path) -> None:
-    """Refuse to mix episodes of different settings in one folder (the episode count may change)."""
+    """Refuse to mix episodes of different settings in one folder.
+
+    The episode count may change, and costs may be added (each has its own folder); a cost whose
+    settings changed under the same name, or any shared setting that changed, is refused.
+    """
     path = out / "study.json"
-    current = config.model_dump(mode="json", exclude={"episodes"})
+    current = config.model_dump(mode="json", exclude={"episodes", "gifs", "threads"})
     if path.is_file():
         previous = json.loads(path.read_text())
+        for key in ("gifs", "threads"):  # compared by study folders written before they were exempt
+            previous.pop(key, None)
+        costs, previous_costs = current.pop("costs"), previous.pop("costs", {})
         changed = sorted(k for k in set(current) | set(previous) if current.get(k) != previous.get(k))
+        changed += sorted(f"costs.{name}" for name in costs if name in previous_costs and costs[name] != previous_costs[name])
         if changed:
             raise ValueError(
                 f"{out} holds a study with other settings ({', '.join(changed)} differ); "
                 "use another --out folder or delete it"
             )
-    else:
-        atomic_write_text(path, json.dumps(current, indent=1))
+        current["costs"] = {**previous_costs, **costs}
+    atomic_write_text(path, json.dumps(current, indent=1))
 
 
 def run_cost_isolation(config: CostIsolationConfig, out: Path, progress: bool = True) -> dict[str, Any]:
@@ -332,7 +346,7 @@ def write_report(summary: dict[str, Any], out: Path, figure=None) -> tuple[Path,
         rows,
     )
     report.paragraph(
-        "The paper (10 cm push in a WidowX-sized workspace) reports 95% for the robot-aware cost and 16% for the "
+        "The paper (10 cm push with a simulated Fetch) reports 95% for the robot-aware cost and 16% for the "
         "pixel cost."
     )
     if figure is None:

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rac_core.io import atomic_write_bytes, atomic_write_text
+from rac_core.io import atomic_write_bytes, atomic_write_text, encode_gif
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -204,19 +204,9 @@ class Report:
         scale: int = 1,
         fps: float = 4.0,
     ) -> None:
-        """A looping GIF of ``frames`` [T, H, W, 3] uint8 at ``fps``, upscaled by ``scale``.
-
-        GIF stores 256 colours per frame, and identical consecutive frames are merged into one
-        that shows for their total time (Pillow's encoder), so decoding may give fewer than T.
-        """
-        if not fps > 0:
-            raise ValueError(f"fps must be positive, got {fps!r}")
-        import imageio.v3 as iio
-
-        frames = upscale(_check_image(frames, "frames", ndim=4), scale)
-        data = iio.imwrite(
-            "<bytes>", frames, extension=".gif", duration=1000 / fps, loop=0
-        )
+        """A looping GIF of ``frames`` [T, H, W, 3] uint8 at ``fps``, upscaled by ``scale``
+        (see :func:`rac_core.io.encode_gif`)."""
+        data = encode_gif(upscale(_check_image(frames, "frames", ndim=4), scale), fps)
         self._add_figure(self._filename(name, ".gif"), data, caption)
 
     def figure(self, fig: Figure, name: str, caption: str | None = None) -> None:

@@ -1,4 +1,4 @@
-"""The cost study: both costs on the same push instances with ground-truth dynamics, resumable."""
+"""The cost study: every cost on the same push instances with ground-truth dynamics, resumable."""
 
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ def study(tmp_path_factory) -> tuple[CostIsolationConfig, Path, dict]:
 def test_writes_results_plot_report_and_episodes(study) -> None:
     config, out, results = study
     assert json.loads((out / "results.json").read_text()) == results
-    assert results["instances"] == 2 and set(results["costs"]) == {"ra", "pixel"}
+    assert results["instances"] == 2 and set(results["costs"]) == {"ra", "ra_last_seen", "pixel"}
     for name, r in results["costs"].items():
         assert r["episodes"] == 2 and len(r["final_distances"]) == 2 and len(r["success"]) == 2
         low, high = r["success_ci95"]
@@ -50,9 +50,9 @@ def test_writes_results_plot_report_and_episodes(study) -> None:
     assert results["costs"]["ra"]["seeds"] == results["costs"]["pixel"]["seeds"] == [0, 1]
     starts = {
         name: [json.loads((out / name / f"episode-{s:05d}.json").read_text())["start_distance"] for s in (0, 1)]
-        for name in ("ra", "pixel")
+        for name in ("ra", "ra_last_seen", "pixel")
     }
-    assert starts["ra"] == starts["pixel"]  # the same instances
+    assert starts["ra"] == starts["ra_last_seen"] == starts["pixel"]  # the same instances
     assert (out / "final_distances.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     report = (out / "report.md").read_text()
     assert "| ra |" in report and "| pixel |" in report and "final_distances" in report and "goal hidden" in report
@@ -89,6 +89,36 @@ def test_other_settings_in_the_same_folder_are_refused(study) -> None:
     config, out, _ = study
     with pytest.raises(ValueError, match="other settings.*success_threshold"):
         run_cost_isolation(config.model_copy(update={"success_threshold": 0.02}), out, progress=False)
+
+
+def test_a_cost_added_to_a_finished_study_is_the_only_one_planned(study, tmp_path, monkeypatch) -> None:
+    import shutil
+
+    import rac_core.control.episodes as episodes
+
+    config, out, results = study
+    copy = tmp_path / "study"
+    shutil.copytree(out, copy)
+    planned = []
+    real = episodes.run_episode
+
+    def counting(controller, *args, **kwargs):
+        planned.append(controller.config.cost.kind)
+        return real(controller, *args, **kwargs)
+
+    monkeypatch.setattr("rac_core.control.episodes.run_episode", counting)
+    costs = {**config.costs, "ra_all_steps": {"kind": "ra", "steps": "all"}}
+    again = run_cost_isolation(config.model_copy(update={"costs": costs}), copy, progress=False)
+    assert planned == ["ra", "ra"] and set(again["costs"]) == set(costs)
+    for name, r in results["costs"].items():
+        assert again["costs"][name] == r
+
+
+def test_a_changed_cost_under_the_same_name_is_refused(study) -> None:
+    config, out, _ = study
+    costs = {**config.costs, "pixel": {"kind": "pixel", "steps": "all"}}
+    with pytest.raises(ValueError, match="other settings.*costs.pixel"):
+        run_cost_isolation(config.model_copy(update={"costs": costs}), out, progress=False)
 
 
 def test_bad_values_give_clear_errors(tmp_path) -> None:

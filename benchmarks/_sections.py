@@ -1,0 +1,34 @@
+"""The header every RESULTS.md section of the benchmark scripts starts with, and writing it out."""
+
+from __future__ import annotations
+
+import datetime
+import os
+import platform
+import subprocess
+import sys
+from pathlib import Path
+
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def header(title: str, *details: str) -> str:
+    """``## title`` and the date, commit, command and machine lines, then one line per detail."""
+    date = datetime.datetime.now(datetime.timezone.utc).strftime("%a %b %d %H:%M:%S UTC %Y")
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=REPO).stdout.strip()
+    machine = (
+        f"{os.cpu_count()}-core CPU ({platform.processor() or platform.machine()}), torch {torch.__version__}, "
+        f"{torch.get_num_threads()} torch thread(s)"
+    )
+    lines = [f"## {title}", "", f"- date: {date}, commit {commit or 'unknown'}", f"- command: `python {' '.join(sys.argv)}`", f"- machine: {machine}"]
+    return "\n".join(lines + [f"- {d}" for d in details]) + "\n"
+
+
+def emit(section: str, append: Path | None) -> None:
+    """Print the section and, given a path, append it to that markdown file."""
+    print(section)
+    if append:
+        with append.open("a") as f:
+            f.write("\n" + section)

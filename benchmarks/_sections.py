@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime
 import os
 import platform
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -22,7 +23,7 @@ def header(title: str, *details: str) -> str:
         f"{os.cpu_count()}-core CPU ({platform.processor() or platform.machine()}), torch {torch.__version__}, "
         f"{torch.get_num_threads()} torch thread(s)"
     )
-    lines = [f"## {title}", "", f"- date: {date}, commit {commit or 'unknown'}", f"- command: `python {' '.join(sys.argv)}`", f"- machine: {machine}"]
+    lines = [f"## {title}", "", f"- date: {date}, commit {commit or 'unknown'}", f"- command: `python {shlex.join(sys.argv)}`", f"- machine: {machine}"]
     return "\n".join(lines + [f"- {d}" for d in details]) + "\n"
 
 

@@ -64,7 +64,7 @@ def test_both_layouts_give_the_same_interface(space_to_depth: bool) -> None:
         frames = model.rollout(images[:, 0], actions, masks, states)
     assert out.predictions.shape == frames.shape == (N, T, 3, H, W)
     robot = masks[:, 1:].unsqueeze(2).expand_as(frames)
-    assert float(frames[robot].abs().max()) == 0.0 and float(out.predictions[robot].abs().max()) == 0.0
+    assert float(frames[robot].abs().max()) == 0.0 and float(out.predictions.detach()[robot].abs().max()) == 0.0
 
 
 def test_robot_aware_model_never_sees_robot_pixels() -> None:

@@ -1,4 +1,4 @@
-"""Atomic file writes (a reader sees the old file or the new one, never half of one) and YAML settings files."""
+"""Atomic file writes (a reader sees the old file or the new one, never half of one), YAML settings files and GIF encoding."""
 
 from __future__ import annotations
 
@@ -6,7 +6,10 @@ import os
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
+from typing import TYPE_CHECKING, Iterator
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = ["atomic_path", "atomic_write_text", "atomic_write_bytes", "encode_gif", "read_yaml_mapping"]
 
@@ -56,7 +59,7 @@ def read_yaml_mapping(path: str | Path, what: str) -> dict:
     return data
 
 
-def encode_gif(frames, fps: float) -> bytes:
+def encode_gif(frames: np.ndarray, fps: float) -> bytes:
     """``frames [T, H, W, 3]`` uint8 as a looping GIF at ``fps`` frames per second.
 
     GIF keeps 256 colours per frame, and the encoder (Pillow's) merges identical consecutive frames

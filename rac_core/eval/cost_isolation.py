@@ -356,7 +356,8 @@ def write_report(summary: dict[str, Any], out: Path, figure=None) -> tuple[Path,
     report.paragraph(
         "Share of the goal object's pixels (in the goal image) that the robot covers at the end of an episode. "
         "A robot-aware cost ignores robot pixels, so an arm parked over the goal and the object hides the remaining "
-        "error: a local minimum of single-view robot-aware costs (the paper's remedy is a second view)."
+        "error: a local minimum of single-view robot-aware costs (the paper's remedy is a second view; "
+        "`hidden: last_seen` scores hidden pixels by what was last seen there instead)."
     )
     hidden_rows = []
     for name, r in per_cost.items():

@@ -136,9 +136,7 @@ def breakdown(config: dict[str, Any], repeats: int) -> tuple[dict[str, float], f
         if repeat:
             rows.append((parts, total))
     env.close()
-    close = getattr(controller.world_model, "close", None)
-    if close is not None:
-        close()
+    controller.close()
     median_total = statistics.median(t for _, t in rows)
     return {p: statistics.median(r[p] for r, _ in rows) for p in PARTS}, median_total, evaluations
 

@@ -297,7 +297,11 @@ def control_command(
     controller = rac_core.build(config)
     chosen = make_task(task)
     env = environment_for(controller, chosen)
-    results = run_episodes(controller, env, chosen, episodes, seed=seed, out=out, gifs=gifs, label=task)
+    try:
+        results = run_episodes(controller, env, chosen, episodes, seed=seed, out=out, gifs=gifs, label=task)
+    finally:
+        env.close()
+        controller.close()
     summary = summarise(results)
     low, high = summary["success_ci95"]
     console.print(

@@ -66,6 +66,12 @@ class Controller:
         """Start a new episode (drops the planner's warm start)."""
         self.planner.reset()
 
+    def close(self) -> None:
+        """Release what the components hold (the ``simulator`` world model's renderer); idempotent."""
+        close = getattr(self.world_model, "close", None)
+        if close is not None:
+            close()
+
     def objective(self, observation: Observation, goal: Goal) -> Objective:
         """``objective(actions [B, T, A]) -> cost [B]`` for one observation and goal."""
         self._check_images(observation.images, "observation")

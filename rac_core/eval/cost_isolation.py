@@ -203,9 +203,7 @@ def run_cost_isolation(config: CostIsolationConfig, out: Path, progress: bool = 
             hidden = [hidden_by_robot(env, task, r, controller.robot.spec) for r in results]
         finally:
             env.close()
-            close = getattr(controller.world_model, "close", None)
-            if close is not None:
-                close()
+            controller.close()
         per_cost[name] = {
             **summarise(results),
             **_hidden_summary(hidden, [r.success for r in results]),

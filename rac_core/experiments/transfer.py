@@ -401,6 +401,7 @@ def _control(runner: StageRunner, config: TransferConfig, target: str, choice: C
         env = environment_for(built, task)
         results = run_episodes(built, env, task, control.episodes, seed=config.seed, out=folder, gifs=control.gifs, label=f"{target} {choice.label}")
         env.close()
+        built.close()
         return summarise(results)
 
     inputs = [model] if model is not None else []

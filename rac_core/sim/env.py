@@ -218,12 +218,13 @@ class TabletopEnv:
 
     def set_state(self, state: SimState) -> None:
         """Restore a state from :meth:`get_state`; the next step continues exactly as from the original."""
-        self._check_state(state)
+        self.check_state(state)
         mujoco.mj_setState(self.model, self.data, state.physics, _STATE)
         self.gripper = state.gripper
         mujoco.mj_forward(self.model, self.data)
 
-    def _check_state(self, state: SimState) -> None:
+    def check_state(self, state: SimState) -> None:
+        """Raise ValueError unless ``state`` is a :class:`SimState` of this environment's model."""
         size = mujoco.mj_stateSize(self.model, _STATE)
         physics = np.asarray(getattr(state, "physics", None))
         if not isinstance(state, SimState) or physics.shape != (size,):
@@ -309,7 +310,7 @@ class TabletopEnv:
         Raises:
             ValueError: a wrong state, shape, non-finite value or render mode (named).
         """
-        self._check_state(state)
+        self.check_state(state)
         joint_targets = np.asarray(joint_targets, dtype=np.float64)
         gripper = np.asarray(gripper, dtype=np.float64)
         J = self.spec.dof

@@ -111,7 +111,7 @@ class SimulatorWorldModel:
                 f"the robot rollout covers {tuple(joints.shape[:2])} candidates x steps but the actions are [B, T] = {[B, T]}"
             )
         try:
-            self.env._check_state(state)
+            self.env.check_state(state)
         except ValueError as exc:
             raise ValueError(
                 f"the observation's simulator state does not fit the simulator world model's {self.task!r} scene "

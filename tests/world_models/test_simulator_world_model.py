@@ -49,7 +49,7 @@ def setup():
     prediction = controller.world_model.predict(observation, actions, robot)
     yield controller, env, observation, actions, robot, prediction
     env.close()
-    controller.world_model.close()
+    controller.close()
 
 
 def test_builds_through_rac_core_build_and_is_a_world_model(setup) -> None:
@@ -139,7 +139,7 @@ def test_builds_with_5d_actions_and_pick_place_scene() -> None:
         assert images.shape == (2, 2, 1, 3, 48, 64)
     finally:
         env.close()
-        controller.world_model.close()
+        controller.close()
 
 
 def test_bad_configs_fail_at_build_time() -> None:
@@ -166,3 +166,9 @@ def test_without_camera_configs_the_scene_must_be_given(setup) -> None:
     model = build_component("world_model", SimulatorWorldConfig(scene=scene), context, get_registry())
     assert model.image_size == (64, 48)
     model.close()
+
+
+def test_controller_close_releases_the_simulator_and_may_be_repeated() -> None:
+    controller = rac_core.build(controller_config())
+    controller.close()
+    controller.close()

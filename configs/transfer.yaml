@@ -1,4 +1,4 @@
-# rac experiment transfer: the paper's transfer tables at a scale a 2-core CPU runs in about two hours.
+# rac experiment transfer: the paper's transfer tables at a scale a 2-core CPU runs in about three hours.
 # Stages are cached in runs/stages: the demo's data, models and episodes are reused here.
 # On a GPU: rac experiment transfer --preset paper --device cuda (and raise train.steps).
 seed: 0
@@ -22,5 +22,14 @@ control:                        # Table 2: zero-shot Franka push, the same insta
     - {world_model: vf_state, cost: pixel}
     - {world_model: ra, cost: pixel}
     - {world_model: vf_state, cost: ra}
+    - {world_model: ra, cost: ra}
+  planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5}
+pick_place:                     # Table 2's pick-and-place column and the appendix's 1 vs 2 views table
+  episodes: 300                 # SO-101 grasping episodes (main + side view), 5-D actions
+  control_episodes: 10          # Franka episodes per controller and view count, the same instances
+  views: [1, 2]
+  ee_weight: 0.05
+  controllers:
+    - {world_model: vf_state, cost: pixel}
     - {world_model: ra, cost: ra}
   planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5}

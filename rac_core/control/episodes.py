@@ -79,9 +79,17 @@ def sample_instance(task: Task, seed: int, robot: RobotSpec) -> object:
 
 
 def environment_for(controller: Controller, task: Task, threads: int = 0) -> TabletopEnv:
-    """The tabletop with the controller's robot (and variant) seen through the controller's cameras."""
+    """The tabletop with the controller's robot (and variant) seen through the controller's cameras.
+
+    Raises:
+        ValueError: the controller plans with a simulator world model built for another task's
+            scene (its saved states would restore into the wrong objects without an error).
+    """
     if controller.config is None:
         raise ValueError("environment_for needs a controller from rac_core.build (it reads the config's cameras)")
+    simulated = getattr(controller.world_model, "task", None)
+    if simulated is not None and simulated != task.name:
+        raise ValueError(f"world_model.task is {simulated!r} but the episodes run the {task.name!r} task; set world_model.task: {task.name}")
     base = SceneConfig(cameras=list(controller.config.cameras))
     robot = controller.robot
     return TabletopEnv(robot.spec, task.scene(base), getattr(robot, "variant", None), threads=threads)  # type: ignore[attr-defined]

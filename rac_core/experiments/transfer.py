@@ -13,7 +13,11 @@ Stages (each cached by :class:`~rac_core.experiments.stages.StageRunner`):
    evaluation dataset (the paper's Table 1);
 4. ``control-<target>-<world model>-<cost>`` closed-loop push episodes of every controller on
    every target robot, on the same task instances (the paper's Table 2);
-5. the report (:mod:`rac_core.experiments.transfer_report`).
+5. with a ``pick_place`` section: ``collect-<robot>-pick_place`` grasping episodes of the source
+   robots, ``train-<kind>@<robots>-pick_place`` 5-D world models and
+   ``control-<target>-<world model>-<cost>-pick_place-<V>view`` pick-and-place episodes with one
+   and two views (Table 2's pick-and-place column, the appendix's multi-view table);
+6. the report (:mod:`rac_core.experiments.transfer_report`).
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ __all__ = [
     "ControlSettings",
     "VariantColumn",
     "FinetuneSettings",
+    "PickPlaceSettings",
     "TransferConfig",
     "TransferResults",
     "run_transfer",
@@ -153,6 +158,57 @@ class ControlSettings(_Settings):
         return task
 
 
+class PickPlaceSettings(_Settings):
+    """Zero-shot pick-and-place (Table 2's pick-and-place column) with one and two views (the
+    appendix's multi-view table).
+
+    Its world models are trained on source-robot grasping episodes
+    (:class:`~rac_core.sim.pick_place_data.PickPlaceEpisodes`) with 5-D actions (dx, dy, dz, dyaw,
+    gripper), seen from the main and, when ``views`` asks for two, the side camera. A world model
+    folds the views into its batch, so one model trained on both views' sequences serves the
+    1-view and the 2-view controllers: the table isolates what the second view adds at planning
+    time. The task is :class:`~rac_core.sim.tasks.PickPlaceTask` with its defaults: three goals
+    (pick, lift, place), 5 actions each, success within 2.5 cm of the place goal.
+
+    Attributes:
+        episodes: grasping training episodes per source robot.
+        length: frames per training episode.
+        control_episodes: episodes per controller, robot and view count (instances ``seed``, ``seed + 1``, ...).
+        views: the view counts compared: 1 (main view) and/or 2 (main + side view).
+        controllers: the controllers compared.
+        ee_weight: lambda of the ``ra`` cost's end-effector term, sized so that it and the image
+            term weigh about the same, as in the paper (the ``pixel`` cost has none).
+        planner: planner config.
+        action_low, action_high: bounds of one (dx, dy, dz, dyaw, gripper) action.
+        robots: the targets controlled (default: every target).
+        gifs: write a GIF per episode.
+    """
+
+    episodes: int = Field(300, ge=1)
+    length: int = Field(30, ge=7)
+    control_episodes: int = Field(10, ge=1)
+    views: list[int] = Field(default_factory=lambda: [1, 2], min_length=1)
+    controllers: list[ControllerChoice] = Field(default_factory=_default_controllers, min_length=1)
+    ee_weight: float = Field(0.05, ge=0.0)
+    planner: dict[str, Any] = Field(default_factory=_default_planner)
+    action_low: tuple[float, float, float, float, float] = (-0.03, -0.03, -0.03, -0.4, 0.0)
+    action_high: tuple[float, float, float, float, float] = (0.03, 0.03, 0.03, 0.4, 1.0)
+    robots: list[str] | None = None
+    gifs: bool = True
+
+    @field_validator("views")
+    @classmethod
+    def _one_or_two(cls, views: list[int]) -> list[int]:
+        if not set(views) <= {1, 2}:
+            raise ValueError(f"views are 1 (main camera) or 2 (main + side camera), got {views}")
+        return sorted(set(views))
+
+    @property
+    def kinds(self) -> list[str]:
+        """The learned world-model kinds the controllers use."""
+        return _unique([c.world_model for c in self.controllers if c.world_model != "simulator"])
+
+
 class VariantColumn(_Settings):
     """An extra evaluation dataset: a robot with a colour or link-length change.
 
@@ -195,6 +251,7 @@ class TransferConfig(_Settings):
         mixes: multi-robot pretraining sets, e.g. ``[[so101, ur5]]``; each trains every model kind.
         finetune: few-shot fine-tuning on each target (None: skip).
         control: zero-shot control (None: prediction only).
+        pick_place: zero-shot pick-and-place with its own 5-D world models (None: skip).
     """
 
     seed: int = 0
@@ -208,6 +265,7 @@ class TransferConfig(_Settings):
     mixes: list[list[str]] = Field(default_factory=list)
     finetune: FinetuneSettings | None = None
     control: ControlSettings | None = Field(default_factory=ControlSettings)
+    pick_place: PickPlaceSettings | None = None
 
     @field_validator("models")
     @classmethod
@@ -219,15 +277,20 @@ class TransferConfig(_Settings):
 
     @model_validator(mode="after")
     def _controllers_use_trained_models(self) -> "TransferConfig":
-        for section in (self.control, self.finetune):
+        for section in (self.control, self.finetune, self.pick_place):
             extra = sorted(set((section.robots if section else None) or []) - set(self.targets))
             if extra:
-                raise ValueError(f"{type(section).__name__.removesuffix('Settings').lower()}.robots {extra} are not among the targets {self.targets}")
-        if self.control is not None:
-            missing = sorted({c.world_model for c in self.control.controllers} - set(self.models) - {"simulator"})
-            if missing:
-                raise ValueError(f"control uses world models {missing} that are not in models {self.models}")
+                raise ValueError(f"{_section_name(section)}.robots {extra} are not among the targets {self.targets}")
+        for section in (self.control, self.pick_place):
+            if section is not None:
+                missing = sorted({c.world_model for c in section.controllers} - set(self.models) - {"simulator"})
+                if missing:
+                    raise ValueError(f"{_section_name(section)} uses world models {missing} that are not in models {self.models}")
         return self
+
+
+def _section_name(section: BaseModel) -> str:
+    return {"ControlSettings": "control", "FinetuneSettings": "finetune", "PickPlaceSettings": "pick_place"}[type(section).__name__]
 
 
 class TransferResults(BaseModel):
@@ -239,6 +302,7 @@ class TransferResults(BaseModel):
         prediction_folder: where the prediction table's grids are.
         control: one row per (target, controller): summary of :func:`rac_core.control.episodes.summarise`
             plus ``robot``, ``controller``, ``folder``.
+        pick_place: one row per (target, controller, view count), like ``control`` plus ``views``.
         models: model name -> checkpoint path.
         stages: the stages of the run (reused or run, minutes).
     """
@@ -247,6 +311,7 @@ class TransferResults(BaseModel):
     prediction: dict[str, Any]
     prediction_folder: str
     control: list[dict[str, Any]]
+    pick_place: list[dict[str, Any]] = Field(default_factory=list)
     models: dict[str, str]
     stages: list[dict[str, Any]]
 
@@ -280,12 +345,14 @@ def run_transfer(config: TransferConfig, stages_root: Path, console: Console | N
                 checkpoint = None if choice.world_model == "simulator" else models[MODEL_LABELS[choice.world_model]]
                 stage = _control(runner, config, target, choice, checkpoint)
                 control.append({"robot": target, "controller": choice.label, "folder": str(stage.folder), **stage.result})
+    pick_place, grasping_models = _pick_place(runner, config) if config.pick_place is not None else ([], {})
     return TransferResults(
         config=config,
         prediction=predict.result,
         prediction_folder=str(predict.folder),
         control=control,
-        models={name: stage.result["checkpoint"] for name, stage in models.items()},
+        pick_place=pick_place,
+        models={name: stage.result["checkpoint"] for name, stage in {**models, **grasping_models}.items()},
         stages=runner.summary(),
     )
 
@@ -312,30 +379,38 @@ def _collect(runner: StageRunner, config: TransferConfig, robot: str, column: Va
     return runner.run(f"collect-{name}-{split}" + (f"{count}" if episodes else ""), settings, collect_episodes)
 
 
-def _training_datasets(stages: list[Stage], action_dim: int, n_future: int = 5) -> tuple[list, dict[str, str]]:
+def _training_datasets(stages: list[Stage], action_dim: int, n_future: int = 5, views: int = 1) -> tuple[list, dict[str, str]]:
+    """One training dataset per stage folder and view (views are separate sequences), and the folders' fingerprints."""
     from rac_core.data import SequenceDataset, fingerprint
 
     folders = [s.folder for s in stages]
-    datasets = [SequenceDataset(f, n_past=1, n_future=n_future, action_dims=action_dim, split="train") for f in folders]
+    datasets = [
+        SequenceDataset(f, n_past=1, n_future=n_future, action_dims=action_dim, split="train", view=view) for f in folders for view in range(views)
+    ]
     return datasets, {str(f): fingerprint(f) for f in folders}
 
 
-def _train(runner: StageRunner, config: TransferConfig, kind: str, data: list[Stage], robots: str) -> Stage:
+def _train(runner: StageRunner, config: TransferConfig, kind: str, data: list[Stage], robots: str, action_dim: int = 2, views: int = 1,
+           suffix: str = "") -> Stage:
+    """Train ``kind`` on ``data`` (every view's sequences when ``views`` > 1)."""
     t = config.train
     settings = {"kind": kind, "preset": t.preset, "steps": t.steps, "batch_size": t.batch_size, "lr": t.lr,
-                "schedule_k": t.schedule_k, "device": t.device, "seed": config.seed, "action_dim": 2, **t.extra}
+                "schedule_k": t.schedule_k, "device": t.device, "seed": config.seed, "action_dim": action_dim, **t.extra}
     if kind == "ra" and t.occluder_probability:
         settings["occluder_probability"] = t.occluder_probability
+    train_fields = dict(settings)
+    if views > 1:
+        settings["views"] = views  # not a TrainConfig field: which datasets it reads
 
     def train_model(folder: Path) -> dict:
         from rac_core.training import TrainConfig, train
 
-        train_config = TrainConfig.model_validate(settings)
-        datasets, prints = _training_datasets(data, train_config.action_dim, train_config.n_future)
+        train_config = TrainConfig.model_validate(train_fields)
+        datasets, prints = _training_datasets(data, train_config.action_dim, train_config.n_future, views)
         result = train(train_config, datasets, folder, fingerprint=prints)
         return {"checkpoint": str(result.checkpoint), "loss": result.loss, "samples_per_s": result.samples_per_s}
 
-    return runner.run(f"train-{kind}@{robots}", settings, train_model, data)
+    return runner.run(f"train-{kind}@{robots}{suffix}", settings, train_model, data)
 
 
 def _finetune(runner: StageRunner, config: TransferConfig, source: Stage, shots: Stage, target: str) -> Stage:
@@ -376,36 +451,98 @@ def _control(runner: StageRunner, config: TransferConfig, target: str, choice: C
 
     control = config.control
     assert control is not None
-    world_model: dict[str, Any] = {"kind": choice.world_model, "action_dim": 2}
+    controller = _controller(config, target, choice, model, control.task, {"kind": choice.cost}, control.planner, [FRONT_VIEW], control.action_low,
+                             control.action_high)
+    return _run_control(runner, config, f"control-{target}-{choice.world_model}-{choice.cost}", controller, control.task, control.steps,
+                        control.episodes, control.gifs, f"{target} {choice.label}", model)
+
+
+def _controller(config: TransferConfig, target: str, choice: ControllerChoice, model: Stage | None, task_name: str, cost: dict[str, Any],
+                planner: dict[str, Any], cameras: list, low: tuple[float, ...], high: tuple[float, ...]) -> dict[str, Any]:
+    """The controller config of ``choice`` on ``target`` for ``task_name`` (``rac_core.build`` input)."""
+    world_model: dict[str, Any] = {"kind": choice.world_model, "action_dim": len(low)}
     if model is not None:
         world_model["checkpoint"] = model.result["checkpoint"]
-    controller = {
+    elif task_name != "push":
+        world_model["task"] = task_name  # the simulator needs the block and platform of the episodes' scene
+    return {
         "robot": {"kind": target},
         "world_model": world_model,
-        "cost": {"kind": choice.cost},
-        "planner": control.planner,
-        "cameras": [FRONT_VIEW.model_dump(mode="json")],
-        "action": {"low": list(control.action_low), "high": list(control.action_high)},
+        "cost": cost,
+        "planner": planner,
+        "cameras": [camera.model_dump(mode="json") for camera in cameras],
+        "action": {"low": list(low), "high": list(high)},
         "device": config.train.device,
         "seed": config.seed,
     }
-    settings = {"controller": controller, "task": control.task, "steps": control.steps, "episodes": control.episodes, "seed": config.seed}
+
+
+def _run_control(runner: StageRunner, config: TransferConfig, name: str, controller: dict[str, Any], task_name: str, steps: int,
+                 episodes: int, gifs: bool, label: str, model: Stage | None) -> Stage:
+    settings = {"controller": controller, "task": task_name, "steps": steps, "episodes": episodes, "seed": config.seed}
 
     def run_control(folder: Path) -> dict:
         import rac_core
         from rac_core.control.episodes import environment_for, run_episodes, summarise
-        from rac_core.sim.tasks import PushTask, PushTaskConfig
+        from rac_core.sim.tasks import PickPlaceTask, PushTask, PushTaskConfig
 
         built = rac_core.build(controller)
-        task = PushTask(PushTaskConfig(steps=control.steps))
+        task = PushTask(PushTaskConfig(steps=steps)) if task_name == "push" else PickPlaceTask()
         env = environment_for(built, task)
-        results = run_episodes(built, env, task, control.episodes, seed=config.seed, out=folder, gifs=control.gifs, label=f"{target} {choice.label}")
+        results = run_episodes(built, env, task, episodes, seed=config.seed, out=folder, gifs=gifs, label=label)
         env.close()
         built.close()
         return summarise(results)
 
-    inputs = [model] if model is not None else []
-    return runner.run(f"control-{target}-{choice.world_model}-{choice.cost}", settings, run_control, inputs)
+    return runner.run(name, settings, run_control, [model] if model is not None else [])
+
+
+# -------------------------------------------------------------------------------- pick-and-place
+def _pick_place(runner: StageRunner, config: TransferConfig) -> tuple[list[dict[str, Any]], dict[str, Stage]]:
+    """Grasping data, 5-D world models and the pick-and-place episodes: (result rows, models)."""
+    from rac_core.sim.scene import FRONT_VIEW, SIDE_VIEW
+    from rac_core.sim.tasks import PickPlaceTask
+
+    pp = config.pick_place
+    assert pp is not None
+    cameras = [FRONT_VIEW, SIDE_VIEW][: max(pp.views)]
+    data = [_collect_grasping(runner, config, robot, cameras) for robot in config.source]
+    robots = "+".join(config.source)
+    models = {kind: _train(runner, config, kind, data, robots, action_dim=5, views=len(cameras), suffix="-pick_place") for kind in pp.kinds}
+    rows = []
+    for target in pp.robots or config.targets:
+        for views in pp.views:
+            for choice in pp.controllers:
+                model = models.get(choice.world_model)
+                inner: dict[str, Any] = {"kind": choice.cost, **({"ee_weight": pp.ee_weight} if choice.cost == "ra" else {})}
+                cost = inner if views == 1 else {"kind": "multiview", "inner": inner}
+                controller = _controller(config, target, choice, model, "pick_place", cost, pp.planner, cameras[:views], pp.action_low, pp.action_high)
+                name = f"control-{target}-{choice.world_model}-{choice.cost}-pick_place-{views}view"
+                stage = _run_control(runner, config, name, controller, "pick_place", PickPlaceTask().steps, pp.control_episodes, pp.gifs,
+                                     f"{target} {choice.label} pick-and-place, {views} view(s)", model)
+                rows.append({"robot": target, "controller": choice.label, "views": views, "folder": str(stage.folder), **stage.result})
+    return rows, {f"{MODEL_LABELS[kind]} (pick-and-place)": stage for kind, stage in models.items()}
+
+
+def _collect_grasping(runner: StageRunner, config: TransferConfig, robot: str, cameras: list) -> Stage:
+    pp = config.pick_place
+    assert pp is not None
+    seed = config.seed + _EVAL_SEED_OFFSET  # instances never shared with the control episodes (seeds 0, 1, ...)
+    views = [camera.model_dump(mode="json") for camera in cameras]
+    settings = {"robot": robot, "episodes": pp.episodes, "length": pp.length, "seed": seed, "cameras": views}
+
+    def collect_episodes(folder: Path) -> dict:
+        from rac_core.data import collect
+        from rac_core.robot.arm import registered_spec
+        from rac_core.sim.pick_place_data import PickPlaceEpisodes, PickPlacePolicyConfig
+        from rac_core.sim.scene import SceneConfig
+
+        spec, _ = registered_spec(robot, None)
+        maker = PickPlaceEpisodes(spec, policy=PickPlacePolicyConfig(length=pp.length), cameras=SceneConfig(cameras=cameras))
+        result = collect(maker, pp.episodes, folder, workers=config.collect.workers, seed=seed)
+        return {"episodes": result.episodes, "frames": result.frames}
+
+    return runner.run(f"collect-{robot}-pick_place", settings, collect_episodes)
 
 
 def _unique(items: list[str]) -> list[str]:

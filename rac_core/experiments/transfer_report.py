@@ -36,13 +36,15 @@ def machine_line() -> str:
     return f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC · {commit} · {device} · torch {torch.__version__}"
 
 
-def success_rows(results: TransferResults) -> list[list[str]]:
-    """Rows of the control table: controller, robot, successes, rate [95% CI], final distance, seconds."""
+def success_rows(results: TransferResults, section: str = "control") -> list[list[str]]:
+    """Rows of a control table (``control`` or ``pick_place``): controller (and views), robot,
+    successes, rate [95% CI], final distance, seconds."""
     rows = []
-    for row in results.control:
+    for row in getattr(results, section):
         low, high = row["success_ci95"]
+        label = row["controller"] + (f", {row['views']} view{'s' if row['views'] > 1 else ''}" if "views" in row else "")
         rows.append([
-            row["controller"],
+            label,
             row["robot"],
             f"{row['successes']}/{row['episodes']}",
             f"{row['success_rate']:.0%} [{low:.0%}, {high:.0%}]",
@@ -79,13 +81,25 @@ def write_transfer_report(results: TransferResults, folder: Path, title: str, mi
         planner = ", ".join(f"{k} {v}" for k, v in control.planner.items())
         report.heading("Zero-shot control")
         report.table(SUCCESS_HEADER, success_rows(results), caption=f"{control.task}, {control.episodes} episodes per controller on the same instances; planner: {planner}")
+    if results.pick_place:
+        pp = config.pick_place
+        assert pp is not None
+        planner = ", ".join(f"{k} {v}" for k, v in pp.planner.items())
+        report.heading("Zero-shot pick-and-place")
+        report.paragraph(
+            f"5-D world models trained on {pp.episodes} {', '.join(config.source)} grasping episodes per robot (main and side view); "
+            f"three goals (pick, lift, place), 5 actions each; success: block within 2.5 cm of the place goal; "
+            f"`ra` cost with ee_weight {pp.ee_weight}; 2 views: the `multiview` cost over the main and the side camera."
+        )
+        report.table(SUCCESS_HEADER, success_rows(results, "pick_place"),
+                     caption=f"{pp.control_episodes} episodes per controller and view count on the same instances; planner: {planner}")
     report.heading("Prediction (world pixels only)")
     for metric, label in _METRIC_LABELS.items():
         if metric in results.prediction["scores"]:
             header, rows = prediction_rows(results, metric)
             report.table(header, rows, caption=f"{label}, best of {results.prediction['samples']}, mean ± std over sequences")
-    _rollout_grids(report, Path(results.prediction_folder), list(results.models))
-    for row in results.control:
+    _rollout_grids(report, Path(results.prediction_folder), list(results.prediction["scores"].get("world_psnr", results.models)))
+    for row in [*results.control, *results.pick_place]:
         _episodes(report, row)
     report.heading("Stages")
     report.table(["stage", "reused", "minutes", "folder"], [[s["stage"], "yes" if s["reused"] else "no", f"{s['minutes']:.1f}", s["folder"]] for s in results.stages])
@@ -105,6 +119,12 @@ def summary_lines(results: TransferResults, title: str) -> list[str]:
         low, high = row["success_ci95"]
         lines.append(
             f"- {stamp} · {title} · {row['controller']} on {row['robot']} {results.config.control.task if results.config.control else ''}: "
+            f"{row['successes']}/{row['episodes']} ({row['success_rate']:.0%}, 95% CI {low:.0%}-{high:.0%})"
+        )
+    for row in results.pick_place:
+        low, high = row["success_ci95"]
+        lines.append(
+            f"- {stamp} · {title} · {row['controller']} on {row['robot']} pick_place, {row['views']} view(s): "
             f"{row['successes']}/{row['episodes']} ({row['success_rate']:.0%}, 95% CI {low:.0%}-{high:.0%})"
         )
     for model, per in results.prediction["scores"].get("world_psnr", {}).items():
@@ -135,14 +155,15 @@ def _episodes(report: Report, row: dict) -> None:
     paths = sorted(folder.glob("episode-*.npz"))[:_EXAMPLES]
     if not paths:
         return
-    report.heading(f"{row['controller']} on {row['robot']}", level=3)
+    task = f" (pick-and-place, {row['views']} view(s))" if "views" in row else ""
+    report.heading(f"{row['controller']} on {row['robot']}{task}", level=3)
     for path in paths:
         episode = json.loads(path.with_suffix(".json").read_text())
         pictures = load_frames(path)
         start, end = pictures.frames[0], pictures.frames[-1]
         goal = pictures.goals[pictures.goal_index[-1]]
         outcome = "success" if episode["success"] else "failure"
-        name = f"{row['robot']}_{row['controller']}_{path.stem}".replace("/", "-").replace("+", "plus")
+        name = f"{row['robot']}_{row['controller']}{'_pp' + str(row['views']) if 'views' in row else ''}_{path.stem}".replace("/", "-").replace("+", "plus")
         report.gallery(
             [(_row_of_views(start), "start"), (_row_of_views(goal), "goal (object only)"), (_row_of_views(end), f"end: {outcome}, {100 * episode['final_distance']:.1f} cm")],
             name,

@@ -18,7 +18,7 @@ from rac_core.robot.variants import RobotVariant
 from rac_core.sim.env import EnvObservation, TabletopEnv
 from rac_core.sim.scene import SceneConfig
 
-__all__ = ["RandomPolicyConfig", "RandomEpisodes"]
+__all__ = ["RandomPolicyConfig", "RandomEpisodes", "episode_from"]
 
 
 class RandomPolicyConfig(BaseModel):
@@ -105,24 +105,37 @@ class RandomEpisodes:
         return env.reset(object_poses=objects, joints=env.joints_for(start), gripper=1.0)
 
     def _episode(self, env: TabletopEnv, obs: list[EnvObservation], actions: np.ndarray, seed: int) -> Episode:
-        return Episode(
-            images=np.stack([o.images for o in obs]),
-            masks=np.stack([o.masks for o in obs]),
-            depth=np.stack([o.depth for o in obs]) if self.depth else None,
-            ee_pose=np.stack([o.ee_pose for o in obs]).astype(np.float32),
-            ee_state=np.stack([o.ee_state for o in obs]).astype(np.float32),
-            joints=np.stack([o.joints for o in obs]).astype(np.float32),
-            gripper=np.array([o.gripper for o in obs], dtype=np.float32),
-            actions=actions,
-            object_poses=np.stack([o.object_poses for o in obs]).astype(np.float32),
-            robot=self.robot.name,
-            variant=self.variant.name if self.variant else "default",
-            seed=int(seed),
-            camera_names=tuple(c.name for c in env.cameras),
-            intrinsics=np.stack([c.K for c in env.cameras]),
-            extrinsics=np.stack([c.world_to_camera for c in env.cameras]),
-            task="random",
-        )
+        return episode_from(env, obs, actions, seed, self.variant, self.depth)
+
+
+def episode_from(
+    env: TabletopEnv,
+    obs: list[EnvObservation],
+    actions: np.ndarray,
+    seed: int,
+    variant: RobotVariant | None,
+    depth: bool,
+    task: str = "random",
+) -> Episode:
+    """An :class:`Episode` of ``env``'s robot from its T+1 observations and ``actions [T, 5]``."""
+    return Episode(
+        images=np.stack([o.images for o in obs]),
+        masks=np.stack([o.masks for o in obs]),
+        depth=np.stack([o.depth for o in obs]) if depth else None,
+        ee_pose=np.stack([o.ee_pose for o in obs]).astype(np.float32),
+        ee_state=np.stack([o.ee_state for o in obs]).astype(np.float32),
+        joints=np.stack([o.joints for o in obs]).astype(np.float32),
+        gripper=np.array([o.gripper for o in obs], dtype=np.float32),
+        actions=actions,
+        object_poses=np.stack([o.object_poses for o in obs]).astype(np.float32),
+        robot=env.spec.name,
+        variant=variant.name if variant else "default",
+        seed=int(seed),
+        camera_names=tuple(c.name for c in env.cameras),
+        intrinsics=np.stack([c.K for c in env.cameras]),
+        extrinsics=np.stack([c.world_to_camera for c in env.cameras]),
+        task=task,
+    )
 
 
 def _disc(rng: np.random.Generator, radius: float) -> np.ndarray:

@@ -82,3 +82,19 @@ def test_summary_and_wilson_interval() -> None:
     assert wilson_interval(0, 10)[0] == pytest.approx(0.0, abs=1e-12)
     with pytest.raises(ValueError, match="successes"):
         wilson_interval(5, 4)
+
+
+def test_a_simulator_built_for_another_task_is_refused(tmp_path: Path) -> None:
+    import rac_core
+    from rac_core.control.episodes import environment_for
+
+    config = yaml.safe_load((REPO / "configs" / "push_franka.yaml").read_text())
+    config["world_model"] = {"kind": "simulator", "action_dim": 5, "task": "push"}
+    config["action"] = {"low": [-0.03] * 3 + [-0.4, 0.0], "high": [0.03] * 3 + [0.4, 1.0]}
+    controller = rac_core.build(config)
+    try:
+        with pytest.raises(ValueError, match="world_model.task is 'push' but the episodes run the 'pick_place' task"):
+            environment_for(controller, make_task("pick_place"))
+        environment_for(controller, make_task("push")).close()
+    finally:
+        controller.close()

@@ -85,3 +85,37 @@ def test_variants_mixes_and_finetuning_add_rows_and_columns(tmp_path: Path) -> N
     assert results.control == []
     names = [stage["stage"] for stage in results.stages]
     assert "collect-ur5-train" in names and "collect-franka-train5" in names and "finetune-ra@so101-franka" in names
+
+
+def test_pick_place_trains_5d_models_and_runs_one_and_two_views(tmp_path: Path) -> None:
+    from rac_core.experiments import TransferConfig, run_transfer
+    from rac_core.experiments.transfer_report import success_rows, summary_lines, write_transfer_report
+
+    planner = {"kind": "cem", "samples": 6, "elites": 2, "iterations": 1, "horizon": 2}
+    config = TransferConfig.model_validate(
+        {**TINY, "control": None, "pick_place": {"episodes": 2, "length": 8, "control_episodes": 1, "planner": planner, "gifs": False}}
+    )
+    results = run_transfer(config, tmp_path / "stages")
+    assert {"RA (pick-and-place)", "VF+State (pick-and-place)"} <= set(results.models)
+    assert [(row["controller"], row["views"]) for row in results.pick_place] == [
+        ("RA/RA", 1), ("VF+State/Pixel", 1), ("RA/RA", 2), ("VF+State/Pixel", 2)
+    ]
+    assert all(row["episodes"] == 1 for row in results.pick_place)
+    stages = {stage["stage"]: stage["folder"] for stage in results.stages}
+    trained = json.loads((Path(stages["train-ra@so101-pick_place"]) / "stage.json").read_text())
+    assert trained["settings"]["action_dim"] == 5 and trained["settings"]["views"] == 2
+    two_views = json.loads((Path(stages["control-franka-ra-ra-pick_place-2view"]) / "stage.json").read_text())["settings"]
+    assert len(two_views["controller"]["cameras"]) == 2 and two_views["steps"] == 15
+    assert two_views["controller"]["cost"] == {"kind": "multiview", "inner": {"kind": "ra", "ee_weight": 0.05}}
+    episode = json.loads(next(Path(stages["control-franka-ra-ra-pick_place-1view"]).glob("episode-*.json")).read_text())
+    assert episode["task"] == "pick_place" and len(episode["actions"][0]) == 5
+
+    assert success_rows(results, "pick_place")[3][0] == "VF+State/Pixel, 2 views"
+    assert any("pick_place, 2 view(s)" in line for line in summary_lines(results, "t"))
+    md, _ = write_transfer_report(results, tmp_path / "report", "t", 1.0)
+    assert "Zero-shot pick-and-place" in md.read_text()
+
+
+def test_pick_place_views_are_one_or_two() -> None:
+    with pytest.raises(ValueError, match="views are 1"):
+        load_transfer_config(None, pick_place={"views": [3]})

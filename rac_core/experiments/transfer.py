@@ -177,7 +177,9 @@ class PickPlaceSettings(_Settings):
         views: the view counts compared: 1 (main view) and/or 2 (main + side view).
         controllers: the controllers compared.
         ee_weight: lambda of the ``ra`` cost's end-effector term, sized so that it and the image
-            term weigh about the same, as in the paper (the ``pixel`` cost has none).
+            term weigh about the same, as in the paper (measured: the image term spreads 0.02-0.12
+            times as much as the end-effector distance in metres; docs/experiments.md). The
+            ``pixel`` cost has no such term.
         planner: planner config.
         action_low, action_high: bounds of one (dx, dy, dz, dyaw, gripper) action.
         robots: the targets controlled (default: every target).
@@ -277,20 +279,18 @@ class TransferConfig(_Settings):
 
     @model_validator(mode="after")
     def _controllers_use_trained_models(self) -> "TransferConfig":
-        for section in (self.control, self.finetune, self.pick_place):
+        sections = {"control": self.control, "finetune": self.finetune, "pick_place": self.pick_place}
+        for name, section in sections.items():
             extra = sorted(set((section.robots if section else None) or []) - set(self.targets))
             if extra:
-                raise ValueError(f"{_section_name(section)}.robots {extra} are not among the targets {self.targets}")
-        for section in (self.control, self.pick_place):
+                raise ValueError(f"{name}.robots {extra} are not among the targets {self.targets}")
+        for name in ("control", "pick_place"):
+            section = sections[name]
             if section is not None:
                 missing = sorted({c.world_model for c in section.controllers} - set(self.models) - {"simulator"})
                 if missing:
-                    raise ValueError(f"{_section_name(section)} uses world models {missing} that are not in models {self.models}")
+                    raise ValueError(f"{name} uses world models {missing} that are not in models {self.models}")
         return self
-
-
-def _section_name(section: BaseModel) -> str:
-    return {"ControlSettings": "control", "FinetuneSettings": "finetune", "PickPlaceSettings": "pick_place"}[type(section).__name__]
 
 
 class TransferResults(BaseModel):

@@ -14,7 +14,15 @@ import numpy as np
 from rac_core.eval.report import Report
 from rac_core.experiments.transfer import TransferResults
 
-__all__ = ["write_transfer_report", "summary_lines", "success_rows", "prediction_rows", "machine_line"]
+__all__ = [
+    "write_transfer_report",
+    "summary_lines",
+    "success_rows",
+    "prediction_rows",
+    "machine_line",
+    "plot_success_rates",
+    "plot_world_psnr",
+]
 
 _METRIC_LABELS = {"world_psnr": "world PSNR (dB)", "world_ssim": "world SSIM", "zeroed_psnr": "PSNR, robot zeroed (paper's variant, dB)"}
 _EXAMPLES = 2  # episodes shown per controller
@@ -81,6 +89,7 @@ def write_transfer_report(results: TransferResults, folder: Path, title: str, mi
         planner = ", ".join(f"{k} {v}" for k, v in control.planner.items())
         report.heading("Zero-shot control")
         report.table(SUCCESS_HEADER, success_rows(results), caption=f"{control.task}, {control.episodes} episodes per controller on the same instances; planner: {planner}")
+        report.figure(plot_success_rates(results.control, f"zero-shot {control.task}"), "success_control", caption="success rate with its 95% Wilson interval")
     if results.pick_place:
         pp = config.pick_place
         assert pp is not None
@@ -93,11 +102,14 @@ def write_transfer_report(results: TransferResults, folder: Path, title: str, mi
         )
         report.table(SUCCESS_HEADER, success_rows(results, "pick_place"),
                      caption=f"{pp.control_episodes} episodes per controller and view count on the same instances; planner: {planner}")
+        report.figure(plot_success_rates(results.pick_place, "zero-shot pick-and-place"), "success_pick_place", caption="success rate with its 95% Wilson interval")
     report.heading("Prediction (world pixels only)")
     for metric, label in _METRIC_LABELS.items():
         if metric in results.prediction["scores"]:
             header, rows = prediction_rows(results, metric)
             report.table(header, rows, caption=f"{label}, best of {results.prediction['samples']}, mean ± std over sequences")
+    if "world_psnr" in results.prediction["scores"]:
+        report.figure(plot_world_psnr(results.prediction["scores"]["world_psnr"]), "world_psnr", caption="world PSNR per evaluation dataset (mean ± std)")
     _rollout_grids(report, Path(results.prediction_folder), list(results.prediction["scores"].get("world_psnr", results.models)))
     for row in [*results.control, *results.pick_place]:
         _episodes(report, row)
@@ -108,6 +120,53 @@ def write_transfer_report(results: TransferResults, folder: Path, title: str, mi
 
     atomic_write_text(folder / "results.json", json.dumps(results.model_dump(mode="json"), indent=1))
     return paths
+
+
+def plot_success_rates(rows: list[dict], title: str):
+    """Bar per controller row (``controller``, ``robot``, ``success_rate``, ``success_ci95``, and
+    ``views`` for pick-and-place) with its 95 % interval as an error bar."""
+    from matplotlib.figure import Figure
+
+    labels = [f"{r['controller']}" + (f"\n{r['views']} view(s)" if "views" in r else "") + f"\n{r['robot']}" for r in rows]
+    rates = np.array([100 * r["success_rate"] for r in rows])
+    ci = np.array([[100 * r["success_ci95"][0] for r in rows], [100 * r["success_ci95"][1] for r in rows]])
+    figure = Figure(figsize=(max(4.0, 1.3 * len(rows) + 1.5), 3.6))
+    axes = figure.add_subplot()
+    x = np.arange(len(rows))
+    axes.bar(x, rates, color="#4a7ab5", yerr=np.abs(ci - rates), capsize=4)
+    for xi, r in zip(x, rows):
+        axes.text(xi, 2, f"{r['successes']}/{r['episodes']}", ha="center", color="white", fontsize=8)
+    axes.set_xticks(x, labels, fontsize=8)
+    axes.set_ylim(0, 100)
+    axes.set_ylabel("success (%)")
+    axes.set_title(title)
+    axes.grid(axis="y", alpha=0.3)
+    figure.tight_layout()
+    return figure
+
+
+def plot_world_psnr(scores: dict[str, dict[str, dict[str, float]]]):
+    """Grouped bars: world PSNR (mean ± std) of every model (``scores[model][dataset]``) per evaluation dataset."""
+    from matplotlib.figure import Figure
+
+    models = list(scores)
+    columns = list(next(iter(scores.values())))
+    width = 0.8 / max(1, len(models))
+    figure = Figure(figsize=(max(5.0, 1.2 * len(columns) * max(1, len(models)) / 2 + 2), 3.6))
+    axes = figure.add_subplot()
+    x = np.arange(len(columns))
+    for i, model in enumerate(models):
+        means = [scores[model][c]["mean"] for c in columns]
+        stds = [scores[model][c]["std"] for c in columns]
+        axes.bar(x + (i - (len(models) - 1) / 2) * width, means, width, yerr=stds, capsize=2, label=model)
+    axes.set_xticks(x, columns, fontsize=8)
+    low = min(scores[m][c]["mean"] - scores[m][c]["std"] for m in models for c in columns)
+    axes.set_ylim(bottom=max(0.0, low - 3))
+    axes.set_ylabel("world PSNR (dB)")
+    axes.legend(fontsize=7, ncol=2)
+    axes.grid(axis="y", alpha=0.3)
+    figure.tight_layout()
+    return figure
 
 
 def summary_lines(results: TransferResults, title: str) -> list[str]:

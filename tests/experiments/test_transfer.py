@@ -114,8 +114,13 @@ def test_pick_place_trains_5d_models_and_runs_one_and_two_views(tmp_path: Path) 
     assert any("pick_place, 2 view(s)" in line for line in summary_lines(results, "t"))
     md, _ = write_transfer_report(results, tmp_path / "report", "t", 1.0)
     assert "Zero-shot pick-and-place" in md.read_text()
+    assert {"success_pick_place.png", "world_psnr.png"} <= {p.name for p in (md.parent / "assets").iterdir()}
 
 
-def test_pick_place_views_are_one_or_two() -> None:
+def test_bad_pick_place_sections_are_named() -> None:
     with pytest.raises(ValueError, match="views are 1"):
         load_transfer_config(None, pick_place={"views": [3]})
+    with pytest.raises(ValueError, match=r"pick_place uses world models \['vf'\]"):
+        load_transfer_config(None, pick_place={"controllers": [{"world_model": "vf", "cost": "pixel"}]})
+    with pytest.raises(ValueError, match=r"pick_place.robots \['ur5'\] are not among the targets"):
+        load_transfer_config(None, pick_place={"robots": ["ur5"]})

@@ -93,12 +93,14 @@ def test_pick_place_trains_5d_models_and_runs_one_and_two_views(tmp_path: Path) 
 
     planner = {"kind": "cem", "samples": 6, "elites": 2, "iterations": 1, "horizon": 2}
     config = TransferConfig.model_validate(
-        {**TINY, "control": None, "pick_place": {"episodes": 2, "length": 8, "control_episodes": 1, "planner": planner, "gifs": False}}
+        {**TINY, "control": None, "pick_place": {"episodes": 2, "length": 8, "control_episodes": 1, "planner": planner, "gifs": False,
+                                                 "controllers": [{"world_model": "ra", "cost": "ra"}, {"world_model": "vf_state", "cost": "pixel"},
+                                                                 {"world_model": "simulator", "cost": "ra"}]}}
     )
     results = run_transfer(config, tmp_path / "stages")
     assert {"RA (pick-and-place)", "VF+State (pick-and-place)"} <= set(results.models)
     assert [(row["controller"], row["views"]) for row in results.pick_place] == [
-        ("RA/RA", 1), ("VF+State/Pixel", 1), ("RA/RA", 2), ("VF+State/Pixel", 2)
+        ("RA/RA", 1), ("VF+State/Pixel", 1), ("Simulator/RA", 1), ("RA/RA", 2), ("VF+State/Pixel", 2), ("Simulator/RA", 2)
     ]
     assert all(row["episodes"] == 1 for row in results.pick_place)
     stages = {stage["stage"]: stage["folder"] for stage in results.stages}
@@ -110,7 +112,9 @@ def test_pick_place_trains_5d_models_and_runs_one_and_two_views(tmp_path: Path) 
     episode = json.loads(next(Path(stages["control-franka-ra-ra-pick_place-1view"]).glob("episode-*.json")).read_text())
     assert episode["task"] == "pick_place" and len(episode["actions"][0]) == 5
 
-    assert success_rows(results, "pick_place")[3][0] == "VF+State/Pixel, 2 views"
+    assert success_rows(results, "pick_place")[4][0] == "VF+State/Pixel, 2 views"
+    simulator = json.loads((Path(stages["control-franka-simulator-ra-pick_place-1view"]) / "stage.json").read_text())["settings"]
+    assert simulator["controller"]["world_model"] == {"kind": "simulator", "action_dim": 5, "task": "pick_place"}
     assert any("pick_place, 2 view(s)" in line for line in summary_lines(results, "t"))
     md, _ = write_transfer_report(results, tmp_path / "report", "t", 1.0)
     assert "Zero-shot pick-and-place" in md.read_text()

@@ -23,6 +23,11 @@ control:                        # Table 2: zero-shot Franka push, the same insta
     - {world_model: ra, cost: pixel}
     - {world_model: vf_state, cost: ra}
     - {world_model: ra, cost: ra}
+    # Table 3: the same push with the multi-robot pretrained and the fine-tuned models
+    - {world_model: vf_state, cost: pixel, pretraining: [so101, ur5]}
+    - {world_model: ra, cost: ra, pretraining: [so101, ur5]}
+    - {world_model: vf_state, cost: pixel, finetuned: true}
+    - {world_model: ra, cost: ra, finetuned: true}
   planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5}
 pick_place:                     # Table 2's pick-and-place column and the appendix's 1 vs 2 views table
   episodes: 300                 # SO-101 grasping episodes (main + side view), 5-D actions

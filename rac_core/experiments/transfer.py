@@ -107,14 +107,30 @@ class ControllerChoice(_Settings):
     Attributes:
         world_model: ``ra``, ``vf``, ``vf_state`` (trained here) or ``simulator`` (ground truth).
         cost: cost kind, ``ra`` (world pixels only) or ``pixel``.
+        pretraining: plan with the model trained on this ``mixes`` entry instead of the source
+            robots (Table 3's multi-robot pretraining), e.g. ``[so101, ur5]``.
+        finetuned: plan with the source model fine-tuned on the controlled robot (``finetune``).
     """
 
     world_model: str
     cost: str
+    pretraining: list[str] | None = None
+    finetuned: bool = False
 
     @property
     def label(self) -> str:
-        return f"{MODEL_LABELS.get(self.world_model, self.world_model)}/{COST_LABELS.get(self.cost, self.cost)}"
+        """``<model>/<cost>``, e.g. ``RA/RA``; pretrained and fine-tuned models add their training."""
+        model = MODEL_LABELS.get(self.world_model, self.world_model)
+        if self.pretraining:
+            model += f" ({'+'.join(self.pretraining)})"
+        if self.finetuned:
+            model += " (fine-tuned)"
+        return f"{model}/{COST_LABELS.get(self.cost, self.cost)}"
+
+    @property
+    def stage_model(self) -> str:
+        """The world-model part of the control stage's name, e.g. ``ra``, ``ra@so101+ur5``, ``ra+ft``."""
+        return self.world_model + (f"@{'+'.join(self.pretraining)}" if self.pretraining else "") + ("+ft" if self.finetuned else "")
 
 
 def _default_controllers() -> list[ControllerChoice]:
@@ -290,6 +306,22 @@ class TransferConfig(_Settings):
                 missing = sorted({c.world_model for c in section.controllers} - set(self.models) - {"simulator"})
                 if missing:
                     raise ValueError(f"{name} uses world models {missing} that are not in models {self.models}")
+        for choice in self.control.controllers if self.control else []:
+            if choice.pretraining and choice.pretraining not in self.mixes:
+                raise ValueError(f"control: controller {choice.label} is pretrained on {choice.pretraining}, which is not among the mixes {self.mixes}")
+            if choice.finetuned and self.finetune is None:
+                raise ValueError(f"control: controller {choice.label} is fine-tuned but there is no finetune section")
+            if choice.finetuned and self.finetune is not None:
+                unfitted = sorted(set(self.control.robots or self.targets) - set(self.finetune.robots or self.targets))
+                if unfitted:
+                    raise ValueError(f"control: controller {choice.label} runs on {unfitted}, which finetune.robots does not fine-tune on")
+            if choice.pretraining and choice.finetuned:
+                raise ValueError(f"control: controller {choice.label}: fine-tuning starts from the source model; choose pretraining or finetuned")
+            if (choice.pretraining or choice.finetuned) and choice.world_model == "simulator":
+                raise ValueError("control: the simulator world model is not trained; pretraining and finetuned do not apply")
+        for choice in self.pick_place.controllers if self.pick_place else []:
+            if choice.pretraining or choice.finetuned:
+                raise ValueError(f"pick_place: controller {choice.label}: pick-and-place models are trained on the source robots only")
         return self
 
 
@@ -327,22 +359,22 @@ def run_transfer(config: TransferConfig, stages_root: Path, console: Console | N
 
     models: dict[str, Stage] = {}
     for kind in config.models:
-        models[MODEL_LABELS[kind]] = _train(runner, config, kind, [train_data[r] for r in config.source], "+".join(config.source))
+        models[_model_name(kind)] = _train(runner, config, kind, [train_data[r] for r in config.source], "+".join(config.source))
         for mix in config.mixes:
-            models[f"{MODEL_LABELS[kind]} ({'+'.join(mix)})"] = _train(runner, config, kind, [train_data[r] for r in mix], "+".join(mix))
+            models[_model_name(kind, mix)] = _train(runner, config, kind, [train_data[r] for r in mix], "+".join(mix))
     if config.finetune is not None:
         for target in config.finetune.robots or config.targets:
             shots = _collect(runner, config, target, None, "train", episodes=config.finetune.episodes)
             for kind in config.models:
-                name = f"{MODEL_LABELS[kind]} (+{config.finetune.episodes} {target})"
-                models[name] = _finetune(runner, config, models[MODEL_LABELS[kind]], shots, target)
+                models[_model_name(kind, shots=(config.finetune.episodes, target))] = _finetune(runner, config, models[MODEL_LABELS[kind]], shots, target)
 
     predict = _predict(runner, config, models, eval_data)
     control = []
     if config.control is not None:
         for target in config.control.robots or config.targets:
             for choice in config.control.controllers:
-                checkpoint = None if choice.world_model == "simulator" else models[MODEL_LABELS[choice.world_model]]
+                few_shot = (config.finetune.episodes, target) if choice.finetuned and config.finetune else None
+                checkpoint = None if choice.world_model == "simulator" else models[_model_name(choice.world_model, choice.pretraining, few_shot)]
                 stage = _control(runner, config, target, choice, checkpoint)
                 control.append({"robot": target, "controller": choice.label, "folder": str(stage.folder), **stage.result})
     pick_place, grasping_models = _pick_place(runner, config) if config.pick_place is not None else ([], {})
@@ -355,6 +387,17 @@ def run_transfer(config: TransferConfig, stages_root: Path, console: Console | N
         models={name: stage.result["checkpoint"] for name, stage in {**models, **grasping_models}.items()},
         stages=runner.summary(),
     )
+
+
+def _model_name(kind: str, mix: list[str] | None = None, shots: tuple[int, str] | None = None) -> str:
+    """The prediction table's name of a model: ``RA``, ``RA (so101+ur5)`` (pretrained on a mix),
+    ``RA (+200 franka)`` (fine-tuned on ``shots`` = (episodes, robot))."""
+    name = MODEL_LABELS[kind]
+    if mix:
+        return f"{name} ({'+'.join(mix)})"
+    if shots:
+        return f"{name} (+{shots[0]} {shots[1]})"
+    return name
 
 
 # ---------------------------------------------------------------------------------------- stages
@@ -453,7 +496,7 @@ def _control(runner: StageRunner, config: TransferConfig, target: str, choice: C
     assert control is not None
     controller = _controller(config, target, choice, model, control.task, {"kind": choice.cost}, control.planner, [FRONT_VIEW], control.action_low,
                              control.action_high)
-    return _run_control(runner, config, f"control-{target}-{choice.world_model}-{choice.cost}", controller, control.task, control.steps,
+    return _run_control(runner, config, f"control-{target}-{choice.stage_model}-{choice.cost}", controller, control.task, control.steps,
                         control.episodes, control.gifs, f"{target} {choice.label}", model)
 
 

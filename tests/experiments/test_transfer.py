@@ -65,26 +65,50 @@ def test_bad_experiment_configs_name_the_field(tmp_path: Path) -> None:
     assert missing.exit_code == 1 and "nope.yaml" in missing.output
 
 
-def test_variants_mixes_and_finetuning_add_rows_and_columns(tmp_path: Path) -> None:
+def test_variants_mixes_and_finetuning_add_rows_columns_and_controllers(tmp_path: Path) -> None:
     from rac_core.experiments import TransferConfig, run_transfer
 
     config = TransferConfig.model_validate(
         {
             **TINY,
-            "control": None,
             "models": ["ra"],
             "variants": [{"name": "so101-blue", "robot": "so101", "variant": {"name": "blue", "colour": [0.1, 0.2, 0.9, 1.0]}}],
             "mixes": [["so101", "ur5"]],
             "finetune": {"episodes": 5, "steps": 1},
+            "control": {
+                **TINY["control"],
+                "controllers": [
+                    {"world_model": "ra", "cost": "ra", "pretraining": ["so101", "ur5"]},
+                    {"world_model": "ra", "cost": "ra", "finetuned": True},
+                ],
+            },
         }
     )
     results = run_transfer(config, tmp_path)
     assert set(results.models) == {"RA", "RA (so101+ur5)", "RA (+5 franka)"}
     assert list(results.prediction["sequences"]) == ["so101", "franka", "so101-blue"]
     assert set(results.prediction["scores"]["world_psnr"]) == set(results.models)
-    assert results.control == []
-    names = [stage["stage"] for stage in results.stages]
-    assert "collect-ur5-train" in names and "collect-franka-train5" in names and "finetune-ra@so101-franka" in names
+    assert [row["controller"] for row in results.control] == ["RA (so101+ur5)/RA", "RA (fine-tuned)/RA"]
+    stages = {stage["stage"]: stage["folder"] for stage in results.stages}
+    assert "collect-ur5-train" in stages and "collect-franka-train5" in stages and "finetune-ra@so101-franka" in stages
+    for stage, model in [("control-franka-ra@so101+ur5-ra", "RA (so101+ur5)"), ("control-franka-ra+ft-ra", "RA (+5 franka)")]:
+        settings = json.loads((Path(stages[stage]) / "stage.json").read_text())["settings"]
+        assert settings["controller"]["world_model"]["checkpoint"] == results.models[model]
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        ({"control": {"controllers": [{"world_model": "ra", "cost": "ra", "pretraining": ["ur5"]}]}}, r"not among the mixes"),
+        ({"control": {"controllers": [{"world_model": "ra", "cost": "ra", "finetuned": True}]}}, r"no finetune section"),
+        ({"targets": ["franka", "ur5"], "finetune": {"robots": ["franka"]}, "control": {"controllers": [{"world_model": "ra", "cost": "ra", "finetuned": True}]}},
+         r"runs on \['ur5'\], which finetune.robots does not fine-tune on"),
+        ({"pick_place": {"controllers": [{"world_model": "ra", "cost": "ra", "finetuned": True}]}, "finetune": {}}, r"source robots only"),
+    ],
+)
+def test_pretrained_and_finetuned_controllers_must_have_their_models(fields: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        load_transfer_config(None, **fields)
 
 
 def test_pick_place_trains_5d_models_and_runs_one_and_two_views(tmp_path: Path) -> None:

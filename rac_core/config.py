@@ -79,12 +79,16 @@ class ActionSpaceConfig(BaseModel):
 
     Attributes:
         low, high: per-dimension bounds, metres / radians / gripper in [0, 1].
+        binary_gripper: the gripper command (5-D actions) is open (0) or closed (1): planned values
+            are rounded at 0.5 before the rollout and before execution. A continuous command half
+            closes the fingers, which grasps nothing and never occurs in grasping data.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     low: tuple[float, ...] = (-0.05, -0.05)
     high: tuple[float, ...] = (0.05, 0.05)
+    binary_gripper: bool = False
 
     @model_validator(mode="after")
     def _check(self) -> "ActionSpaceConfig":
@@ -95,6 +99,8 @@ class ActionSpaceConfig(BaseModel):
         bad = [i for i, (lo, hi) in enumerate(zip(self.low, self.high)) if not lo < hi]
         if bad:
             raise ValueError(f"low must be below high, not on dimension(s) {bad}: low={self.low} high={self.high}")
+        if self.binary_gripper and len(self.low) != 5:
+            raise ValueError(f"binary_gripper needs 5-D actions (dx, dy, dz, dyaw, gripper), got {len(self.low)}-D")
         return self
 
     @property

@@ -74,6 +74,33 @@ def test_costs_see_the_observed_start_frame_and_its_robot_mask() -> None:
     assert 0 < int(prediction.start_masks.sum()) < 48 * 64  # the robot is in view
 
 
+def test_a_binary_gripper_is_rounded_in_every_candidate_and_the_executed_action() -> None:
+    from rac_core.sim.env import TabletopEnv
+    from rac_core.sim.tasks import PickPlaceTask
+
+    action = {"low": [-0.03, -0.03, -0.03, -0.4, 0.0], "high": [0.03, 0.03, 0.03, 0.4, 1.0], "binary_gripper": True}
+    controller = rac_core.build(small(world_model={"kind": "static", "action_dim": 5}, action=action, cost={"kind": "ra", "ee_weight": 0.05}))
+    grippers = []
+    rollout = controller.robot.rollout
+
+    def recording_rollout(state, actions, cameras):
+        grippers.append(actions[..., 4])
+        return rollout(state, actions, cameras)
+
+    controller.robot.rollout = recording_rollout
+    task = PickPlaceTask()
+    env = TabletopEnv(controller.robot.spec, task.scene())
+    instance = task.sample(0)
+    observation = task.reset(env, instance).to_observation()
+    step = controller.plan(observation, task.goals(env, instance)[0])
+    env.close()
+    seen = torch.cat([g.flatten() for g in grippers])
+    assert set(seen.unique().tolist()) == {0.0, 1.0}
+    assert set(step.plan[:, 4].tolist()) <= {0.0, 1.0}
+    with pytest.raises(ConfigError, match="binary_gripper needs 5-D actions"):
+        rac_core.build(small(action={"low": [-0.03, -0.03], "high": [0.03, 0.03], "binary_gripper": True}))
+
+
 def test_world_model_action_dim_must_match_the_action_space() -> None:
     with pytest.raises(BuildError, match="takes 5-D actions but the action space has 2 dimensions"):
         rac_core.build(small(world_model={"kind": "static", "action_dim": 5}))

@@ -39,7 +39,8 @@ class Controller:
 
     The planner only ever sees ``objective(actions [B, T, A]) -> cost [B]``; the controller builds
     that objective from the robot's analytical dynamics P_r (masks, ee states), the world model P_w
-    and the cost.
+    and the cost. With ``binary_gripper`` the gripper command (the 5th action dimension) is rounded
+    to 0 or 1 in every candidate and in the executed plan.
     """
 
     def __init__(
@@ -51,9 +52,12 @@ class Controller:
         cameras: list[Camera],
         bounds: ActionBounds,
         config: ControllerConfig | None = None,
+        binary_gripper: bool = False,
     ) -> None:
         if not cameras:
             raise ValueError("a controller needs at least one camera")
+        if binary_gripper and bounds.dim != 5:
+            raise ValueError(f"binary_gripper needs 5-D actions (dx, dy, dz, dyaw, gripper), got {bounds.dim}-D bounds")
         self.robot = robot
         self.world_model = world_model
         self.cost = cost
@@ -61,6 +65,7 @@ class Controller:
         self.cameras = cameras
         self.bounds = bounds
         self.config = config  # what it was built from (None when assembled by hand)
+        self.binary_gripper = binary_gripper
 
     def reset(self) -> None:
         """Start a new episode (drops the planner's warm start)."""
@@ -85,6 +90,7 @@ class Controller:
 
         @torch.no_grad()
         def evaluate(actions: torch.Tensor) -> torch.Tensor:
+            actions = self.command(actions)
             robot = self.robot.rollout(observation.robot_state, actions, self.cameras)
             prediction = self.world_model.predict(observation, actions, robot)
             prediction = replace(
@@ -107,10 +113,16 @@ class Controller:
             return objective(actions)
 
         start = time.perf_counter()
-        plan = self.planner.plan(counted, self.bounds)
+        plan = self.command(self.planner.plan(counted, self.bounds))
         seconds = time.perf_counter() - start
         cost = float(objective(plan.unsqueeze(0))[0])
         return PlanStep(action=plan[0], plan=plan, cost=cost, seconds=seconds, evaluations=evaluations)
+
+    def command(self, actions: torch.Tensor) -> torch.Tensor:
+        """Planned actions ``[..., A]`` as the robot executes them (binary gripper rounded)."""
+        if not self.binary_gripper:
+            return actions
+        return torch.cat([actions[..., :4], (actions[..., 4:] >= 0.5).to(actions.dtype)], dim=-1)
 
     def act(self, observation: Observation, goal: Goal) -> torch.Tensor:
         """The action ``[A]`` to execute now."""

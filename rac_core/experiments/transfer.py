@@ -198,6 +198,8 @@ class PickPlaceSettings(_Settings):
             ``pixel`` cost has no such term.
         planner: planner config.
         action_low, action_high: bounds of one (dx, dy, dz, dyaw, gripper) action.
+        binary_gripper: round the planned gripper command to open / closed, as in the grasping
+            data (see :class:`rac_core.config.ActionSpaceConfig`).
         robots: the targets controlled (default: every target).
         gifs: write a GIF per episode.
     """
@@ -211,6 +213,7 @@ class PickPlaceSettings(_Settings):
     planner: dict[str, Any] = Field(default_factory=_default_planner)
     action_low: tuple[float, float, float, float, float] = (-0.03, -0.03, -0.03, -0.4, 0.0)
     action_high: tuple[float, float, float, float, float] = (0.03, 0.03, 0.03, 0.4, 1.0)
+    binary_gripper: bool = True
     robots: list[str] | None = None
     gifs: bool = True
 
@@ -501,7 +504,7 @@ def _control(runner: StageRunner, config: TransferConfig, target: str, choice: C
 
 
 def _controller(config: TransferConfig, target: str, choice: ControllerChoice, model: Stage | None, task_name: str, cost: dict[str, Any],
-                planner: dict[str, Any], cameras: list, low: tuple[float, ...], high: tuple[float, ...]) -> dict[str, Any]:
+                planner: dict[str, Any], cameras: list, low: tuple[float, ...], high: tuple[float, ...], binary_gripper: bool = False) -> dict[str, Any]:
     """The controller config of ``choice`` on ``target`` for ``task_name`` (``rac_core.build`` input)."""
     world_model: dict[str, Any] = {"kind": choice.world_model, "action_dim": len(low)}
     if model is not None:
@@ -514,7 +517,7 @@ def _controller(config: TransferConfig, target: str, choice: ControllerChoice, m
         "cost": cost,
         "planner": planner,
         "cameras": [camera.model_dump(mode="json") for camera in cameras],
-        "action": {"low": list(low), "high": list(high)},
+        "action": {"low": list(low), "high": list(high), **({"binary_gripper": True} if binary_gripper else {})},
         "device": config.train.device,
         "seed": config.seed,
     }
@@ -559,7 +562,8 @@ def _pick_place(runner: StageRunner, config: TransferConfig) -> tuple[list[dict[
                 model = models.get(choice.world_model)
                 inner: dict[str, Any] = {"kind": choice.cost, **({"ee_weight": pp.ee_weight} if choice.cost == "ra" else {})}
                 cost = inner if views == 1 else {"kind": "multiview", "inner": inner}
-                controller = _controller(config, target, choice, model, "pick_place", cost, pp.planner, cameras[:views], pp.action_low, pp.action_high)
+                controller = _controller(config, target, choice, model, "pick_place", cost, pp.planner, cameras[:views], pp.action_low, pp.action_high,
+                                         pp.binary_gripper)
                 name = f"control-{target}-{choice.world_model}-{choice.cost}-pick_place-{views}view"
                 stage = _run_control(runner, config, name, controller, "pick_place", PickPlaceTask().steps, pp.control_episodes, pp.gifs,
                                      f"{target} {choice.label} pick-and-place, {views} view(s)", model)

@@ -132,6 +132,7 @@ def test_pick_place_trains_5d_models_and_runs_one_and_two_views(tmp_path: Path) 
     assert trained["settings"]["action_dim"] == 5 and trained["settings"]["views"] == 2
     two_views = json.loads((Path(stages["control-franka-ra-ra-pick_place-2view"]) / "stage.json").read_text())["settings"]
     assert len(two_views["controller"]["cameras"]) == 2 and two_views["steps"] == 15
+    assert two_views["controller"]["action"]["binary_gripper"] is True
     assert two_views["controller"]["cost"] == {"kind": "multiview", "inner": {"kind": "ra", "ee_weight": 0.05}}
     episode = json.loads(next(Path(stages["control-franka-ra-ra-pick_place-1view"]).glob("episode-*.json")).read_text())
     assert episode["task"] == "pick_place" and len(episode["actions"][0]) == 5

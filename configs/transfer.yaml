@@ -31,6 +31,7 @@ control:                        # Table 2: zero-shot Franka push, the same insta
   planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5}
 pick_place:                     # Table 2's pick-and-place column and the appendix's 1 vs 2 views table
   episodes: 300                 # SO-101 grasping episodes (main + side view), 5-D actions
+  robots: [franka]
   control_episodes: 10          # Franka episodes per controller and view count, the same instances
   views: [1, 2]
   ee_weight: 0.05

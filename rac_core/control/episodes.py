@@ -111,6 +111,8 @@ class EpisodeResult:
         planning_seconds: [T] wall-clock planning time per action.
         plan_costs: [T] objective value of each executed plan.
         evaluations: [T] candidate sequences scored per action.
+        object_positions: [T + 1, 3] (x, y, z) of the task's object (object 0) from the start on,
+            metres (empty in results written before it was recorded).
     """
 
     task: str
@@ -124,6 +126,7 @@ class EpisodeResult:
     planning_seconds: list[float] = field(default_factory=list)
     plan_costs: list[float] = field(default_factory=list)
     evaluations: list[int] = field(default_factory=list)
+    object_positions: list[list[float]] = field(default_factory=list)
 
     @classmethod
     def from_json(cls, path: Path) -> "EpisodeResult":
@@ -163,6 +166,7 @@ def run_episode(controller: Controller, env: TabletopEnv, task: Task, instance: 
         final_distance=float("nan"),
     )
     frames, goal_index = [observation.images], []
+    result.object_positions.append(observation.object_poses[0, :3].astype(float).tolist())
     for step in range(task.steps):
         index = task.goal_index(step)
         plan = controller.plan(observation.to_observation(), goals[index])
@@ -171,6 +175,7 @@ def run_episode(controller: Controller, env: TabletopEnv, task: Task, instance: 
         frames.append(observation.images)
         goal_index.append(index)
         result.distances.append(task.distance(observation, instance))
+        result.object_positions.append(observation.object_poses[0, :3].astype(float).tolist())
         result.actions.append(action.tolist())
         result.planning_seconds.append(plan.seconds)
         result.plan_costs.append(plan.cost)
@@ -254,14 +259,20 @@ def run_episodes(
     return results
 
 
+LIFT_HEIGHT = 0.02  # metres above its start: the object was picked up (a push never raises it this far)
+
+
 def summarise(results: list[EpisodeResult]) -> dict:
-    """Success rate with its 95% Wilson interval, distances (metres) and planning time per action."""
+    """Success rate with its 95% Wilson interval, distances (metres), planning time per action and,
+    when the episodes recorded the object's positions, ``lifted``: episodes in which the object
+    rose ``LIFT_HEIGHT`` above its start."""
     if not results:
         raise ValueError("no episode results to summarise")
     successes = sum(r.success for r in results)
     low, high = wilson_interval(successes, len(results))
     final = np.array([r.final_distance for r in results])
     seconds = np.array([s for r in results for s in r.planning_seconds] or [float("nan")])
+    lifted = {} if not all(r.object_positions for r in results) else {"lifted": sum(_lifted(r) for r in results)}
     return {
         "episodes": len(results),
         "successes": successes,
@@ -271,4 +282,10 @@ def summarise(results: list[EpisodeResult]) -> dict:
         "final_distance_median": float(np.median(final)),
         "start_distance_mean": float(np.mean([r.start_distance for r in results])),
         "planning_seconds_per_action": float(seconds.mean()),
+        **lifted,
     }
+
+
+def _lifted(result: EpisodeResult) -> bool:
+    heights = np.asarray(result.object_positions)[:, 2]
+    return bool(heights.max() - heights[0] > LIFT_HEIGHT)

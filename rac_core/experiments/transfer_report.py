@@ -100,7 +100,8 @@ def write_transfer_report(results: TransferResults, folder: Path, title: str, mi
             f"three goals (pick, lift, place), 5 actions each; success: block within 2.5 cm of the place goal; "
             f"`ra` cost with ee_weight {pp.ee_weight}; 2 views: the `multiview` cost over the main and the side camera."
         )
-        report.table(SUCCESS_HEADER, success_rows(results, "pick_place"),
+        rows = [[*row, f"{r['lifted']}/{r['episodes']}" if "lifted" in r else "-"] for row, r in zip(success_rows(results, "pick_place"), results.pick_place)]
+        report.table([*SUCCESS_HEADER, "block lifted"], rows,
                      caption=f"{pp.control_episodes} episodes per controller and view count on the same instances; planner: {planner}")
         report.figure(plot_success_rates(results.pick_place, "zero-shot pick-and-place"), "success_pick_place", caption="success rate with its 95% Wilson interval")
     report.heading("Prediction (world pixels only)")

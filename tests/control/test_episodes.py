@@ -38,6 +38,7 @@ def test_rac_control_writes_episodes_and_resumes(tmp_path: Path) -> None:
     steps = make_task("push").steps
     assert episode["seed"] == 7 and episode["robot"] == "franka" and episode["task"] == "push"
     assert len(episode["actions"]) == len(episode["distances"]) == len(episode["planning_seconds"]) == steps
+    assert len(episode["object_positions"]) == steps + 1 and episode["object_positions"][0][2] > 0
     assert all(len(a) == 2 and max(abs(x) for x in a) <= 0.03 + 1e-6 for a in episode["actions"])
     assert episode["final_distance"] == pytest.approx(episode["distances"][-1])
     assert episode["start_distance"] == pytest.approx(0.06, abs=1e-3)  # the push goal is 6 cm from the start
@@ -82,6 +83,15 @@ def test_summary_and_wilson_interval() -> None:
     assert wilson_interval(0, 10)[0] == pytest.approx(0.0, abs=1e-12)
     with pytest.raises(ValueError, match="successes"):
         wilson_interval(5, 4)
+    assert "lifted" not in summary  # no object positions recorded
+
+
+def test_summary_counts_episodes_that_lift_the_object() -> None:
+    def episode(heights: list[float]) -> EpisodeResult:
+        return EpisodeResult("pick_place", 0, "franka", False, 0.1, 0.1, object_positions=[[0.0, 0.0, z] for z in heights])
+
+    summary = summarise([episode([0.015, 0.03, 0.05, 0.015]), episode([0.015, 0.02, 0.015]), episode([0.045, 0.045])])
+    assert summary["lifted"] == 1  # the second rose 5 mm; the third starts high and stays
 
 
 def test_a_simulator_built_for_another_task_is_refused(tmp_path: Path) -> None:

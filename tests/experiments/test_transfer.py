@@ -126,7 +126,7 @@ def test_pick_place_trains_5d_models_and_runs_one_and_two_views(tmp_path: Path) 
     assert [(row["controller"], row["views"]) for row in results.pick_place] == [
         ("RA/RA", 1), ("VF+State/Pixel", 1), ("Simulator/RA", 1), ("RA/RA", 2), ("VF+State/Pixel", 2), ("Simulator/RA", 2)
     ]
-    assert all(row["episodes"] == 1 for row in results.pick_place)
+    assert all(row["episodes"] == 1 and row["lifted"] in (0, 1) for row in results.pick_place)
     stages = {stage["stage"]: stage["folder"] for stage in results.stages}
     trained = json.loads((Path(stages["train-ra@so101-pick_place"]) / "stage.json").read_text())
     assert trained["settings"]["action_dim"] == 5 and trained["settings"]["views"] == 2

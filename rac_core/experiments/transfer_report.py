@@ -174,17 +174,13 @@ def summary_lines(results: TransferResults, title: str) -> list[str]:
     """One line per figure (each controller's success rate, each model's world PSNR per dataset)
     with date, commit and machine, for an experiment's results file."""
     stamp = machine_line()
+    push = results.config.control.task if results.config.control else ""
     lines = []
-    for row in results.control:
+    for row in [*results.control, *results.pick_place]:
         low, high = row["success_ci95"]
+        task = f"pick_place, {row['views']} view(s)" if "views" in row else push
         lines.append(
-            f"- {stamp} · {title} · {row['controller']} on {row['robot']} {results.config.control.task if results.config.control else ''}: "
-            f"{row['successes']}/{row['episodes']} ({row['success_rate']:.0%}, 95% CI {low:.0%}-{high:.0%})"
-        )
-    for row in results.pick_place:
-        low, high = row["success_ci95"]
-        lines.append(
-            f"- {stamp} · {title} · {row['controller']} on {row['robot']} pick_place, {row['views']} view(s): "
+            f"- {stamp} · {title} · {row['controller']} on {row['robot']} {task}: "
             f"{row['successes']}/{row['episodes']} ({row['success_rate']:.0%}, 95% CI {low:.0%}-{high:.0%})"
         )
     for model, per in results.prediction["scores"].get("world_psnr", {}).items():

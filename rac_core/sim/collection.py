@@ -85,7 +85,7 @@ class RandomEpisodes:
             actions[t, :2] = noise
             actions[t, 4] = env.gripper
             observations.append(obs)
-        return self._episode(env, observations, actions, seed)
+        return episode_from(env, observations, actions, seed, self.variant, self.depth)
 
     def _reset(self, env: TabletopEnv, rng: np.random.Generator) -> EnvObservation:
         p = self.policy
@@ -104,8 +104,6 @@ class RandomEpisodes:
         start = np.array([*_disc(rng, p.start_spread), self.robot.push_height, 0.0])
         return env.reset(object_poses=objects, joints=env.joints_for(start), gripper=1.0)
 
-    def _episode(self, env: TabletopEnv, obs: list[EnvObservation], actions: np.ndarray, seed: int) -> Episode:
-        return episode_from(env, obs, actions, seed, self.variant, self.depth)
 
 
 def episode_from(

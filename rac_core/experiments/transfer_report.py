@@ -8,11 +8,15 @@ import platform
 import subprocess
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rac_core.eval.report import Report
 from rac_core.experiments.transfer import TransferResults
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = [
     "write_transfer_report",
@@ -123,20 +127,22 @@ def write_transfer_report(results: TransferResults, folder: Path, title: str, mi
     return paths
 
 
-def plot_success_rates(rows: list[dict], title: str):
+def plot_success_rates(rows: list[dict], title: str) -> "Figure":
     """Bar per controller row (``controller``, ``robot``, ``success_rate``, ``success_ci95``, and
     ``views`` for pick-and-place) with its 95 % interval as an error bar."""
     from matplotlib.figure import Figure
 
-    labels = [f"{r['controller']}" + (f"\n{r['views']} view(s)" if "views" in r else "") + f"\n{r['robot']}" for r in rows]
+    # long labels such as "VF+State (so101+ur5)/Pixel" wrap before their training set
+    labels = [
+        r["controller"].replace(" (", "\n(") + (f"\n{r['views']} view(s)" if "views" in r else "") + f"\n{r['robot']}: {r['successes']}/{r['episodes']}"
+        for r in rows
+    ]
     rates = np.array([100 * r["success_rate"] for r in rows])
     ci = np.array([[100 * r["success_ci95"][0] for r in rows], [100 * r["success_ci95"][1] for r in rows]])
     figure = Figure(figsize=(max(4.0, 1.3 * len(rows) + 1.5), 3.6))
     axes = figure.add_subplot()
     x = np.arange(len(rows))
     axes.bar(x, rates, color="#4a7ab5", yerr=np.abs(ci - rates), capsize=4)
-    for xi, r in zip(x, rows):
-        axes.text(xi, 2, f"{r['successes']}/{r['episodes']}", ha="center", color="white", fontsize=8)
     axes.set_xticks(x, labels, fontsize=8)
     axes.set_ylim(0, 100)
     axes.set_ylabel("success (%)")
@@ -146,7 +152,7 @@ def plot_success_rates(rows: list[dict], title: str):
     return figure
 
 
-def plot_world_psnr(scores: dict[str, dict[str, dict[str, float]]]):
+def plot_world_psnr(scores: dict[str, dict[str, dict[str, float]]]) -> "Figure":
     """Grouped bars: world PSNR (mean ± std) of every model (``scores[model][dataset]``) per evaluation dataset."""
     from matplotlib.figure import Figure
 

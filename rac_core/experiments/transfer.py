@@ -585,7 +585,7 @@ def _collect_grasping(runner: StageRunner, config: TransferConfig, robot: str, c
         from rac_core.sim.scene import SceneConfig
 
         spec, _ = registered_spec(robot, None)
-        maker = PickPlaceEpisodes(spec, policy=PickPlacePolicyConfig(length=pp.length), cameras=SceneConfig(cameras=cameras))
+        maker = PickPlaceEpisodes(spec, policy=PickPlacePolicyConfig(length=pp.length), scene=SceneConfig(cameras=cameras))
         result = collect(maker, pp.episodes, folder, workers=config.collect.workers, seed=seed)
         return {"episodes": result.episodes, "frames": result.frames}
 

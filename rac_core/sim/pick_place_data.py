@@ -66,14 +66,15 @@ class PickPlaceEpisodes:
         robot: the robot spec.
         task: the pick-and-place geometry (its scene: block and platform).
         policy: the data policy.
-        cameras: the scene's views (default: the main view).
+        scene: the base scene (its views; the task adds its block and platform), as for
+            :class:`~rac_core.sim.collection.RandomEpisodes`.
         variant: robot variant (name stored in the episode).
     """
 
     robot: RobotSpec
     task: PickPlaceTaskConfig = field(default_factory=PickPlaceTaskConfig)
     policy: PickPlacePolicyConfig = field(default_factory=PickPlacePolicyConfig)
-    cameras: SceneConfig = field(default_factory=SceneConfig)
+    scene: SceneConfig = field(default_factory=SceneConfig)
     variant: RobotVariant | None = None
     _env: TabletopEnv | None = field(default=None, init=False, repr=False, compare=False)
     _task: PickPlaceTask | None = field(default=None, init=False, repr=False, compare=False)
@@ -87,7 +88,7 @@ class PickPlaceEpisodes:
     def env(self) -> TabletopEnv:
         if self._env is None:
             self._task = PickPlaceTask(self.task)
-            self._env = TabletopEnv(self.robot, self._task.scene(self.cameras), self.variant)
+            self._env = TabletopEnv(self.robot, self._task.scene(self.scene), self.variant)
         return self._env
 
     def __call__(self, seed: int) -> Episode:

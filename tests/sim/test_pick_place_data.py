@@ -46,7 +46,7 @@ def test_bad_policy_fields_are_named(bad: dict) -> None:
 
 def test_two_view_collection_gives_one_dataset_per_view(tmp_path: Path) -> None:
     spec, _ = registered_spec("so101")
-    maker = PickPlaceEpisodes(spec, policy=PickPlacePolicyConfig(length=6), cameras=SceneConfig(cameras=[FRONT_VIEW, SIDE_VIEW]))
+    maker = PickPlaceEpisodes(spec, policy=PickPlacePolicyConfig(length=6), scene=SceneConfig(cameras=[FRONT_VIEW, SIDE_VIEW]))
     collect(maker, episodes=2, out_dir=tmp_path, workers=1, seed=1, progress=False)
     front = SequenceDataset(tmp_path, n_past=1, n_future=5, action_dims=5, split="all", view="front")
     side = SequenceDataset(tmp_path, n_past=1, n_future=5, action_dims=5, split="all", view=1)

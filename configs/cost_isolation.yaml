@@ -7,8 +7,10 @@ seed: 0
 steps: 5                  # actions per episode
 success_threshold: 0.01   # metres: the object must end within 1 cm of its goal
 goal_distance: 0.06       # metres (the paper's 10 cm push, scaled to the shared workspace)
-action_bound: 0.03        # metres per axis and action
-planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5}
+action_bound: 0.03        # metres along x and y per action
+lift_bound: 0.03          # metres up or down per action: the arm can rise out of view (0: fixed height)
+# iCEM: 159 candidates per step, about half of CEM 100 x 3, and more successes with every cost
+planner: {kind: cem, samples: 50, elites: 5, iterations: 3, horizon: 5, beta: 2.0, carry_over: 0.3, keep_best: true}
 costs:
   ra: {kind: ra, ee_weight: 0.0}                                  # the paper's cost: robot pixels dropped
   ra_last_seen: {kind: ra, ee_weight: 0.0, hidden: last_seen}     # pixels under the robot keep their last visible value

@@ -78,7 +78,9 @@ class ActionSpaceConfig(BaseModel):
     """Bounds of one action: (dx, dy) for pushing or (dx, dy, dz, dyaw, gripper).
 
     Attributes:
-        low, high: per-dimension bounds, metres / radians / gripper in [0, 1].
+        low, high: per-dimension bounds, metres / radians / gripper in [0, 1]. A dimension with
+            ``low == high`` is held at that value (e.g. yaw 0 and gripper closed while pushing with
+            height changes).
         binary_gripper: the gripper command (5-D actions) is open (0) or closed (1): planned values
             are rounded at 0.5 before the rollout and before execution. A continuous command half
             closes the fingers, which grasps nothing and never occurs in grasping data.
@@ -96,9 +98,9 @@ class ActionSpaceConfig(BaseModel):
             raise ValueError(f"low has {len(self.low)} values but high has {len(self.high)}")
         if len(self.low) not in (2, 5):
             raise ValueError(f"actions have 2 (dx, dy) or 5 (dx, dy, dz, dyaw, gripper) dimensions, got {len(self.low)}")
-        bad = [i for i, (lo, hi) in enumerate(zip(self.low, self.high)) if not lo < hi]
+        bad = [i for i, (lo, hi) in enumerate(zip(self.low, self.high)) if not lo <= hi]
         if bad:
-            raise ValueError(f"low must be below high, not on dimension(s) {bad}: low={self.low} high={self.high}")
+            raise ValueError(f"low must not exceed high, but does on dimension(s) {bad}: low={self.low} high={self.high}")
         if self.binary_gripper and len(self.low) != 5:
             raise ValueError(f"binary_gripper needs 5-D actions (dx, dy, dz, dyaw, gripper), got {len(self.low)}-D")
         return self

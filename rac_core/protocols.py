@@ -127,7 +127,7 @@ class Prediction:
 
 @dataclass(frozen=True)
 class ActionBounds:
-    """Per-dimension bounds of one action, each [A]."""
+    """Per-dimension bounds of one action, each [A]; ``low == high`` holds a dimension fixed."""
 
     low: torch.Tensor
     high: torch.Tensor
@@ -135,8 +135,8 @@ class ActionBounds:
     def __post_init__(self) -> None:
         if self.low.shape != self.high.shape or self.low.ndim != 1:
             raise ValueError(f"action bounds must be two [A] tensors, got {tuple(self.low.shape)} and {tuple(self.high.shape)}")
-        if not bool(torch.all(self.low < self.high)):
-            raise ValueError(f"action bounds need low < high on every dimension, got low={self.low.tolist()} high={self.high.tolist()}")
+        if not bool(torch.all(self.low <= self.high)):
+            raise ValueError(f"action bounds need low <= high on every dimension, got low={self.low.tolist()} high={self.high.tolist()}")
 
     @property
     def dim(self) -> int:

@@ -119,8 +119,14 @@ def test_top_level_fields_are_validated(registry: Registry) -> None:
     with pytest.raises(ConfigError) as exc:
         load_config({**GOOD, "action": {"low": [0.1, -0.1], "high": [0.05, 0.1]}, "cameras": []}, registry)
     found = problems(exc)
-    assert "low must be below high" in found["action"] and "[0]" in found["action"]
+    assert "low must not exceed high" in found["action"] and "[0]" in found["action"]
     assert "cameras" in found
+
+
+def test_equal_bounds_hold_a_dimension_fixed(registry: Registry) -> None:
+    held = {"low": [-0.03, -0.03, -0.03, 0.0, 1.0], "high": [0.03, 0.03, 0.03, 0.0, 1.0]}
+    config = load_config({**GOOD, "action": held}, registry)
+    assert config.action.dim == 5 and config.action.low[3:] == config.action.high[3:] == (0.0, 1.0)
 
 
 def test_missing_file_and_bad_yaml(tmp_path: Path, registry: Registry) -> None:

@@ -8,9 +8,11 @@ pixel cost 16 %: the robot in the predicted images, absent from the goal image, 
 error, so planners learn to move the arm out of view instead of pushing.
 
 Here the push is scaled to the shared workspace (:class:`rac_core.sim.tasks.PushTaskConfig`: a
-6 cm goal distance instead of 10 cm, actions bounded to +-3 cm per step). One controller per cost is
-built through :func:`rac_core.build` with ``world_model: {kind: simulator}``; all run the episodes
-of :func:`rac_core.control.episodes.run_episodes` on instances ``seed, seed + 1, ...``::
+6 cm goal distance instead of 10 cm, actions bounded to +-3 cm per step). The gripper may also move
+up and down (``lift_bound``), so that, as in the paper, the arm can leave the camera's view: at a
+fixed height it cannot, and the pixel cost then does as well as the robot-aware one. One controller
+per cost is built through :func:`rac_core.build` with ``world_model: {kind: simulator}``; all run the
+episodes of :func:`rac_core.control.episodes.run_episodes` on instances ``seed, seed + 1, ...``::
 
     config = CostIsolationConfig(episodes=50)
     results = run_cost_isolation(config, Path("runs/cost_isolation"))
@@ -38,7 +40,9 @@ PAPER = {"ra": 0.95, "pixel": 0.16}  # success rates in the paper's appendix (10
 
 
 def _default_planner() -> dict[str, Any]:
-    return {"kind": "cem", "samples": 100, "elites": 10, "iterations": 3, "horizon": 5}
+    # iCEM at about half the candidates of CEM 100 x 3 (159 vs 300 per step) succeeds more often with
+    # every cost here (docs/experiments.md).
+    return {"kind": "cem", "samples": 50, "elites": 5, "iterations": 3, "horizon": 5, "beta": 2.0, "carry_over": 0.3, "keep_best": True}
 
 
 def _default_costs() -> dict[str, dict[str, Any]]:
@@ -66,7 +70,10 @@ class CostIsolationConfig(BaseModel):
         steps: actions per episode.
         success_threshold: success when the object ends this close to its goal, metres.
         goal_distance: how far the goal lies from the object's start, metres.
-        action_bound: each action (dx, dy) lies in [-action_bound, action_bound] metres.
+        action_bound: each action's dx and dy lie in [-action_bound, action_bound] metres.
+        lift_bound: each action's height change dz lies in [-lift_bound, lift_bound] metres, so the
+            arm can rise out of view; the actions are then (dx, dy, dz, dyaw, gripper) with yaw and
+            gripper held (0, closed). 0: (dx, dy) at the push height.
         planner: the planner section of every controller (any installed planner kind).
         costs: name -> cost section; each name gets its own folder ``out/<name>/``.
         cameras: the views (the controllers' and the environment's).
@@ -84,6 +91,7 @@ class CostIsolationConfig(BaseModel):
     success_threshold: float = Field(0.01, gt=0)
     goal_distance: float = Field(0.06, gt=0)
     action_bound: float = Field(0.03, gt=0)
+    lift_bound: float = Field(0.03, ge=0)
     planner: dict[str, Any] = Field(default_factory=_default_planner)
     costs: dict[str, dict[str, Any]] = Field(default_factory=_default_costs, min_length=1)
     cameras: list[CameraConfig] = Field(default_factory=_default_cameras, min_length=1)
@@ -129,14 +137,17 @@ def load_study_config(path: Path, **overrides: Any) -> CostIsolationConfig:
 
 def controller_config(config: CostIsolationConfig, cost: str) -> dict[str, Any]:
     """The controller config of ``cost``: the study's robot, planner and cameras, ground-truth dynamics."""
-    bound = config.action_bound
+    bound, lift = config.action_bound, config.lift_bound
+    low, high = [-bound, -bound], [bound, bound]
+    if lift > 0:
+        low, high = low + [-lift, 0.0, 1.0], high + [lift, 0.0, 1.0]  # yaw held at 0, gripper closed
     return {
         "robot": {"kind": config.robot},
-        "world_model": {"kind": "simulator", "action_dim": 2, "task": "push", "threads": config.threads},
+        "world_model": {"kind": "simulator", "action_dim": len(low), "task": "push", "threads": config.threads},
         "cost": dict(config.costs[cost]),
         "planner": dict(config.planner),
         "cameras": [camera.model_dump(mode="json") for camera in config.cameras],
-        "action": {"low": [-bound, -bound], "high": [bound, bound]},
+        "action": {"low": low, "high": high},
         "device": config.device,
         "seed": config.seed,
     }
@@ -200,18 +211,20 @@ def run_cost_isolation(config: CostIsolationConfig, out: Path, progress: bool = 
                 controller, env, task, config.episodes, seed=config.seed, out=out / name,
                 gifs=config.gifs, progress=progress, label=name,
             )
-            hidden = [hidden_by_robot(env, task, r, controller.robot.spec) for r in results]
+            coverage = [robot_coverage(env, task, r, controller.robot.spec) for r in results]
         finally:
             env.close()
             controller.close()
         per_cost[name] = {
             **summarise(results),
-            **_hidden_summary(hidden, [r.success for r in results]),
+            **_hidden_summary(coverage, [r.success for r in results]),
+            "never_moved": sum(not _object_moved(r) for r in results),
             "seeds": [r.seed for r in results],
             "final_distances": [r.final_distance for r in results],
             "success": [r.success for r in results],
-            "goal_hidden": [h[0] for h in hidden],
-            "object_hidden": [h[1] for h in hidden],
+            "goal_hidden": [c[0] for c in coverage],
+            "object_hidden": [c[1] for c in coverage],
+            "robot_in_view": [c[2] for c in coverage],
         }
     seeds = {name: tuple(r["seeds"]) for name, r in per_cost.items()}
     if len(set(seeds.values())) != 1:
@@ -230,8 +243,20 @@ def run_cost_isolation(config: CostIsolationConfig, out: Path, progress: bool = 
     return summary
 
 
-def hidden_by_robot(env, task, result, robot) -> tuple[float, float]:
-    """Shares of the goal object's and of the object's pixels the robot hides at the end of an episode.
+MOVED = 0.002  # metres: an object displaced less than this was never pushed
+
+
+def _object_moved(result) -> bool:
+    """Whether the episode's object left its start by ``MOVED`` (episodes without recorded positions count as moved)."""
+    if not result.object_positions:
+        return True
+    xy = np.asarray(result.object_positions)[:, :2]
+    return bool(np.linalg.norm(xy - xy[0], axis=1).max() >= MOVED)
+
+
+def robot_coverage(env, task, result, robot) -> tuple[float, float, float]:
+    """Shares of the goal object's and of the object's pixels the robot hides at the end of an
+    episode, and the share of the image the robot covers then (how far it left the view).
 
     The episode is replayed from its instance with its recorded actions (the simulation is
     deterministic). Goal-object pixels are those where the goal image differs from the world without
@@ -247,7 +272,7 @@ def hidden_by_robot(env, task, result, robot) -> tuple[float, float]:
     for action in result.actions:
         observation = env.step(np.asarray(action, dtype=np.float64))
     if abs(task.distance(observation, instance) - result.final_distance) > 1e-3:
-        return float("nan"), float("nan")  # not the recorded episode (written by other code): unknown
+        return float("nan"), float("nan"), float("nan")  # not the recorded episode (written by other code): unknown
     poses = env.object_poses().astype(np.float64)
     away = poses.copy()
     away[0, :3] = (5.0, 5.0, 0.0)  # far off the table: out of every view
@@ -256,18 +281,22 @@ def hidden_by_robot(env, task, result, robot) -> tuple[float, float]:
     object_pixels = np.any(env.render_world(poses) != empty, axis=-1)
     robot_pixels = observation.masks
     shares = [float((p & robot_pixels).sum() / p.sum()) if p.any() else 0.0 for p in (goal_pixels, object_pixels)]
-    return shares[0], shares[1]
+    return shares[0], shares[1], float(robot_pixels.mean())
 
 
-def _hidden_summary(hidden: list[tuple[float, float]], success: list[bool]) -> dict[str, float | None]:
-    goal = np.array([h[0] for h in hidden])
+def _hidden_summary(coverage: list[tuple[float, float, float]], success: list[bool]) -> dict[str, float | None]:
+    goal = np.array([c[0] for c in coverage])
     mask = np.array(success, dtype=bool)
 
     def mean(values: np.ndarray) -> float | None:
         values = values[np.isfinite(values)]
         return float(values.mean()) if len(values) else None
 
-    return {"goal_hidden_mean_successes": mean(goal[mask]), "goal_hidden_mean_failures": mean(goal[~mask])}
+    return {
+        "goal_hidden_mean_successes": mean(goal[mask]),
+        "goal_hidden_mean_failures": mean(goal[~mask]),
+        "robot_in_view_mean": mean(np.array([c[2] for c in coverage])),
+    }
 
 
 def plot_final_distances(per_cost: dict[str, Any], threshold: float):
@@ -303,6 +332,14 @@ def _save_png(figure, path: Path) -> None:
     atomic_write_bytes(path, buffer.getvalue())
 
 
+def _lift_text(lift_bound: float) -> str:
+    return f" and {100 * lift_bound:g} cm up or down (the arm can rise out of view)" if lift_bound > 0 else " at the push height"
+
+
+def _percent(value: float | None) -> str:
+    return "-" if value is None else f"{value:.0%}"
+
+
 def _examples(per_cost: dict[str, Any], count: int = 3) -> list[int]:
     """Indices of instances to show: first where the costs disagree, then any."""
     names = list(per_cost)
@@ -326,7 +363,7 @@ def write_report(summary: dict[str, Any], out: Path, figure=None) -> tuple[Path,
         f"dynamics), so only the cost differs. {summary['instances']} task instances (seeds {config['seed']}-"
         f"{config['seed'] + summary['instances'] - 1}) shared by every cost; object-only goal images "
         f"{100 * config['goal_distance']:g} cm from the start; {config['steps']} actions of at most "
-        f"{100 * config['action_bound']:g} cm per axis; success when the object ends within "
+        f"{100 * config['action_bound']:g} cm along x and y{_lift_text(config.get('lift_bound', 0.0))}; success when the object ends within "
         f"{100 * config['success_threshold']:g} cm of the goal. Planner `{config['planner']['kind']}` ({planner})."
     )
     rows = []
@@ -336,11 +373,13 @@ def write_report(summary: dict[str, Any], out: Path, figure=None) -> tuple[Path,
         rows.append([
             name, f"{r['successes']}/{r['episodes']} ({r['success_rate']:.0%})", f"{low:.0%}-{high:.0%}",
             f"{100 * r['final_distance_mean']:.2f}", f"{100 * r['final_distance_median']:.2f}",
+            str(r.get("never_moved", "-")), _percent(r.get("robot_in_view_mean")),
             f"{r['planning_seconds_per_action']:.2f}", paper,
         ])
     report.heading("Results")
     report.table(
-        ["cost", "success", "95% CI (Wilson)", "final distance mean (cm)", "median (cm)", "s per planning step", "paper"],
+        ["cost", "success", "95% CI (Wilson)", "final distance mean (cm)", "median (cm)", "object never moved",
+         "robot's share of the image at the end", "s per planning step", "paper"],
         rows,
     )
     report.paragraph(
@@ -359,10 +398,7 @@ def write_report(summary: dict[str, Any], out: Path, figure=None) -> tuple[Path,
     )
     hidden_rows = []
     for name, r in per_cost.items():
-        cells = []
-        for key in ("goal_hidden_mean_successes", "goal_hidden_mean_failures"):
-            value = r.get(key)
-            cells.append("-" if value is None else f"{value:.0%}")
+        cells = [_percent(r.get(key)) for key in ("goal_hidden_mean_successes", "goal_hidden_mean_failures")]
         failures = [h for h, ok in zip(r.get("goal_hidden", []), r["success"]) if not ok and np.isfinite(h)]
         over = f"{np.mean(np.array(failures) > 0.5):.0%}" if failures else "-"
         hidden_rows.append([name, *cells, over])

@@ -44,9 +44,13 @@ def test_writes_results_plot_report_and_episodes(study) -> None:
         for path in episodes:
             episode = json.loads(path.read_text())
             assert len(episode["actions"]) == 2 and episode["task"] == "push"
-            assert all(abs(a) <= config.action_bound + 1e-6 for action in episode["actions"] for a in action)
+            for dx, dy, dz, dyaw, gripper in episode["actions"]:
+                assert max(abs(dx), abs(dy)) <= config.action_bound + 1e-6 and abs(dz) <= config.lift_bound + 1e-6
+                assert dyaw == 0.0 and gripper == 1.0  # held: yaw unchanged, gripper closed
         assert (out / name / "episode-00000.gif").is_file()
-        assert len(r["goal_hidden"]) == 2 and all(0.0 <= h <= 1.0 for h in r["goal_hidden"] + r["object_hidden"])
+        coverage = r["goal_hidden"] + r["object_hidden"] + r["robot_in_view"]
+        assert len(r["robot_in_view"]) == 2 and all(0.0 <= c <= 1.0 for c in coverage)
+        assert 0 < min(r["robot_in_view"]) and 0 <= r["never_moved"] <= 2
     assert results["costs"]["ra"]["seeds"] == results["costs"]["pixel"]["seeds"] == [0, 1]
     starts = {
         name: [json.loads((out / name / f"episode-{s:05d}.json").read_text())["start_distance"] for s in (0, 1)]
@@ -56,6 +60,7 @@ def test_writes_results_plot_report_and_episodes(study) -> None:
     assert (out / "final_distances.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     report = (out / "report.md").read_text()
     assert "| ra |" in report and "| pixel |" in report and "final_distances" in report and "goal hidden" in report
+    assert "object never moved" in report and "rise out of view" in report
     assert (out / "report.html").is_file() and list((out / "assets").glob("*.gif"))
 
 
@@ -143,4 +148,7 @@ def test_controller_config_uses_ground_truth_dynamics() -> None:
     section = controller_config(CostIsolationConfig(), "ra")
     assert section["world_model"]["kind"] == "simulator"
     assert section["cost"] == {"kind": "ra", "ee_weight": 0.0}
-    assert section["action"] == {"low": [-0.03, -0.03], "high": [0.03, 0.03]}
+    assert section["action"] == {"low": [-0.03, -0.03, -0.03, 0.0, 1.0], "high": [0.03, 0.03, 0.03, 0.0, 1.0]}
+    assert section["world_model"]["action_dim"] == 5
+    flat = controller_config(CostIsolationConfig(lift_bound=0.0), "ra")  # pushes at a fixed height
+    assert flat["action"] == {"low": [-0.03, -0.03], "high": [0.03, 0.03]} and flat["world_model"]["action_dim"] == 2

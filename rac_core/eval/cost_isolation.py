@@ -217,7 +217,7 @@ def run_cost_isolation(config: CostIsolationConfig, out: Path, progress: bool = 
             controller.close()
         per_cost[name] = {
             **summarise(results),
-            **_hidden_summary(coverage, [r.success for r in results]),
+            **_coverage_summary(coverage, [r.success for r in results]),
             "never_moved": sum(not _object_moved(r) for r in results),
             "seeds": [r.seed for r in results],
             "final_distances": [r.final_distance for r in results],
@@ -284,7 +284,7 @@ def robot_coverage(env, task, result, robot) -> tuple[float, float, float]:
     return shares[0], shares[1], float(robot_pixels.mean())
 
 
-def _hidden_summary(coverage: list[tuple[float, float, float]], success: list[bool]) -> dict[str, float | None]:
+def _coverage_summary(coverage: list[tuple[float, float, float]], success: list[bool]) -> dict[str, float | None]:
     goal = np.array([c[0] for c in coverage])
     mask = np.array(success, dtype=bool)
 

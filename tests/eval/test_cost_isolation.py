@@ -152,3 +152,13 @@ def test_controller_config_uses_ground_truth_dynamics() -> None:
     assert section["world_model"]["action_dim"] == 5
     flat = controller_config(CostIsolationConfig(lift_bound=0.0), "ra")  # pushes at a fixed height
     assert flat["action"] == {"low": [-0.03, -0.03], "high": [0.03, 0.03]} and flat["world_model"]["action_dim"] == 2
+
+
+@pytest.mark.parametrize("name", ["cost_isolation.yaml", "cost_isolation_2views.yaml"])
+def test_shipped_study_configs_build_valid_controllers(name: str) -> None:
+    from rac_core.config import load_config
+
+    config = load_study_config(Path(__file__).parents[2] / "configs" / name)
+    for cost in config.costs:
+        controller = load_config(controller_config(config, cost))
+        assert len(controller.cameras) == len(config.cameras) and controller.action.dim == 5

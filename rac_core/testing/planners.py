@@ -101,6 +101,19 @@ class PlannerContract(ComponentContract):
                 inside = (actions >= bounds.low) & (actions <= bounds.high)
                 assert bool(inside.all()), "the objective was given actions outside the bounds"
 
+    def test_a_dimension_with_equal_bounds_is_held(self, make: Callable[..., Any]) -> None:
+        # 5-D pushes that may change height hold yaw at 0 and the gripper closed (docs/config.md).
+        if 5 not in self.dims:
+            pytest.skip(f"{self.kind!r} is configured here for {', '.join(map(str, self.dims))}-D actions only")
+        bounds = ActionBounds(torch.tensor([-0.03, -0.03, -0.03, 0.0, 1.0]), torch.tensor([0.03, 0.03, 0.03, 0.0, 1.0]))
+        planner = make()
+        objective = RecordingObjective(quadratic(torch.tensor([0.01, -0.02, 0.02, 0.3, 0.0])))
+        for _ in range(2):  # the warm-started second step too
+            plan = planner.plan(objective, bounds)
+            assert bool(torch.isfinite(plan).all())
+            assert bool((plan[:, 3:] == bounds.low[3:]).all()), f"held dimensions moved: {plan[:, 3:].tolist()}"
+        assert all(bool((actions[..., 3:] == bounds.low[3:]).all()) for actions in objective.batches)
+
     def test_deterministic_for_a_seed(self, make: Callable[..., Any], bounds: ActionBounds) -> None:
         first, second = make(seed=3), make(seed=3)
         objective = quadratic(self._inside_target(bounds, first.horizon))

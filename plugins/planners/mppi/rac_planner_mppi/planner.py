@@ -39,7 +39,8 @@ class MppiPlanner(SeededPlanner):
             lowest = costs.min()
             spread = (costs[costs < torch.inf].max() - lowest).clamp_min(torch.finfo(costs.dtype).tiny)
             weights = torch.softmax(-(costs - lowest) / (spread * cfg.temperature), dim=0)
-            mean = torch.einsum("b,bta->ta", weights.to(candidates.dtype), candidates)
+            # In bounds up to rounding (weights summing to 1 + eps): clamp, so held dimensions stay exact.
+            mean = torch.clamp(torch.einsum("b,bta->ta", weights.to(candidates.dtype), candidates), low, high)
         self._mean = mean
         return mean.clone()  # callers may edit the plan; the warm start must not change
 

@@ -8,7 +8,11 @@ Method: Levenberg-Marquardt on the 6-D pose error (position in metres, rotation 
 
 * Damping follows the error, ``lambda = mu * E + lambda_min`` with ``E = |e|^2 / 2``: large steps are
   tamed far from the target or when it is unreachable, and the step becomes Gauss-Newton (quadratic
-  convergence) close to a solution. ``mu`` adapts per sample: a step that does not lower ``E`` is
+  convergence) close to a solution. The floor ``lambda_min`` is 1e-8 m^2 or a multiple of the dtype's
+  rounding error on the largest diagonal entry of ``J^T J``, whichever is larger: at a singularity
+  (and always for a redundant arm) ``J^T J`` is rank-deficient, and in float32 a 1e-8 floor is below
+  the rounding of its entries, so whether the matrix still factorises would depend on the CPU's LAPACK
+  kernels. A factorisation that fails anyway counts as a rejected step (``mu`` grows). ``mu`` adapts per sample: a step that does not lower ``E`` is
   rejected and ``mu`` grows, an accepted one lets it shrink, so every sample keeps its best
   configuration so far and never diverges.
 * Joint limits: every step is projected onto the limits, and joints at a limit whose error gradient
@@ -174,7 +178,8 @@ def solve_ik(
 class _Solver:
     """One Levenberg-Marquardt attempt for a batch (see the module docstring)."""
 
-    _LAMBDA_MIN = 1e-8  # m^2: keeps the normal equations solvable at singularities
+    _LAMBDA_MIN = 1e-8  # m^2: keeps the normal equations solvable at singularities ...
+    _LAMBDA_EPS = 64.0  # ... and this many rounding errors of J^T J's largest diagonal entry
     _MU_MIN, _MU_MAX = 1e-3, 1e6
     _COMPACT = 0.25  # drop converged samples once they are this fraction of the batch
 
@@ -237,14 +242,13 @@ class _Solver:
         if self.nullspace_gain > 0.0:
             null_step = self.nullspace_gain * (self.home[:, None] - q) * free
             rhs = rhs - (jac * (jac * null_step).sum(1)[:, None]).sum(0)
-        damping = s.mu * s.energy + self._LAMBDA_MIN
-        normal = (jac[:, :, None] * jac[:, None]).sum(0) + damping * self.eye[:, :, None]  # [J, J, n]
-        dq = torch.linalg.solve(normal.permute(2, 0, 1), rhs.T)
+        gram = (jac[:, :, None] * jac[:, None]).sum(0)  # [J, J, n] = J^T J
+        dq = _damped_solve(gram, rhs, s.mu * s.energy + self._LAMBDA_MIN, self._LAMBDA_EPS, self.eye)
         if null_step is not None:
             dq = dq + null_step.T
         q_new = torch.minimum(torch.maximum(s.q + dq, self.lower), self.upper)
         e, jac_new, energy, pos_err, ori_err = _evaluate(self.kin, q_new, s.p_target, s.r_target, self.weight)
-        accept = energy < s.energy  # NaN energies are rejected too
+        accept = energy < s.energy  # NaN energies (and failed factorisations) are rejected too
         return _Batch(
             ids=s.ids,
             q=torch.where(accept[:, None], q_new, s.q),
@@ -257,3 +261,24 @@ class _Solver:
             orientation_error=torch.where(accept, ori_err, s.orientation_error),
             mu=torch.where(accept, (s.mu * 0.5).clamp_min(self._MU_MIN), (s.mu * 4.0).clamp_max(self._MU_MAX)),
         )
+
+
+def _damped_solve(gram: Tensor, rhs: Tensor, damping: Tensor, eps_multiple: float, eye: Tensor) -> Tensor:
+    """``dq [n, J]`` solving ``(J^T J + lambda I) dq = rhs`` per sample, never raising.
+
+    Args:
+        gram: [J, J, n] ``J^T J``, symmetric positive semi-definite.
+        rhs: [J, n].
+        damping: [n] requested ``lambda``; raised to ``eps_multiple`` rounding errors of the largest
+            diagonal entry so the damped matrix is positive definite in the tensors' dtype.
+        eps_multiple: that multiple.
+        eye: [J, J] identity in the tensors' dtype.
+
+    Samples whose matrix still fails to factorise get NaN, which the caller rejects as a step.
+    """
+    eps = torch.finfo(gram.dtype).eps
+    diagonal = torch.diagonal(gram, dim1=0, dim2=1)  # [n, J]
+    lam = torch.maximum(damping, eps_multiple * eps * diagonal.amax(1))
+    normal = gram.permute(2, 0, 1) + lam[:, None, None] * eye  # [n, J, J]
+    dq, info = torch.linalg.solve_ex(normal, rhs.T)
+    return torch.where((info == 0)[:, None], dq, torch.full_like(dq, math.nan))

@@ -8,7 +8,7 @@ import math
 import pytest
 import torch
 
-from rac_core.robot.ik import solve_ik
+from rac_core.robot.ik import _damped_solve, solve_ik
 from rac_core.robot.kinematics import Kinematics
 from rac_core.robot.arm import registered_spec
 from rac_core.robot.spec import RobotSpec
@@ -81,6 +81,46 @@ def test_float32_solves_too(kin: Kinematics) -> None:
     assert result.q.dtype == torch.float32
     pos, ori = achieved_errors(kin, result.q.double(), target.double())
     assert float(((pos < 1e-3) & (ori < 1e-3)).double().mean()) >= 0.99
+
+
+def test_float32_near_singular_targets_never_fail(kin: Kinematics) -> None:
+    """Float32 at the rounding floor and at full stretch: rank-deficient normal equations on every CPU.
+
+    With zero tolerances the solver keeps iterating at an exact solution (the error, and so the
+    damping, at rounding level); targets pushed out to and past the arm's reach stretch it straight.
+    Neither may raise, and the solved rows must stay solved.
+    """
+    target64 = uniform_targets(kin.spec, 100, seed=3)
+    solved = solve_ik(kin, target64, kin.home[None].expand(100, kin.dof))
+    target = target64.float()
+    at_floor = solve_ik(kin, target, solved.q.float(), position_tolerance=0.0, orientation_tolerance=0.0, max_iterations=30, restarts=0)
+    pos, ori = achieved_errors(kin, at_floor.q.double(), target64)
+    assert bool(((pos < 1e-3) & (ori < 1e-3))[solved.converged].all())
+    base = torch.tensor(kin.spec.base_position, dtype=torch.float32)
+    reach = target.clone()
+    for scale in (1.5, 2.0, 3.0):
+        reach[:, :2] = base[:2] + scale * (target[:, :2] - base[:2])
+        result = solve_ik(kin, reach, solved.q.float(), position_tolerance=0.0, orientation_tolerance=0.0, max_iterations=30)
+        assert_within_limits(kin, result.q)
+        assert bool(torch.isfinite(result.position_error).all())
+
+
+def test_damped_solve_survives_exactly_singular_matrices() -> None:
+    """Integer rank-1 J^T J is exactly singular in float32 on any CPU: the floor makes it solvable;
+    a matrix that still cannot factorise (all zero, no damping) gives NaN for the caller to reject."""
+    v = torch.tensor([[1.0, 2.0, 0.0, 3.0, 1.0, 0.0, 2.0]], dtype=torch.float32)
+    gram = (v.T @ v)[:, :, None].expand(7, 7, 4).contiguous()
+    rhs = v.T.expand(7, 4).contiguous()
+    eye = torch.eye(7, dtype=torch.float32)
+    dq = _damped_solve(gram, rhs, torch.zeros(4), 64.0, eye)
+    assert bool(torch.isfinite(dq).all())
+    # It solves the damped system it reports (backward error: CPU-independent, unlike the null-space part of dq).
+    lam = 64.0 * torch.finfo(torch.float32).eps * float(gram[..., 0].diagonal().max())
+    residual = (gram[..., 0] + lam * eye) @ dq[0] - rhs[:, 0]
+    assert float(residual.norm() / rhs[:, 0].norm()) < 1e-3
+    assert float(dq[0] @ v[0]) > 0  # a descent step along what J^T J sees
+    zero = _damped_solve(torch.zeros(7, 7, 2), torch.ones(7, 2), torch.zeros(2), 64.0, eye)
+    assert bool(torch.isnan(zero).all())
 
 
 def test_warm_start_small_step_stays_close(kin: Kinematics) -> None:

@@ -65,6 +65,20 @@ def test_a_checkpoint_with_a_pickled_object_is_refused_without_running_it(tmp_pa
     assert not marker.exists()
 
 
+@pytest.mark.parametrize("head", [b"", b"\x80\x02", b"PK\x03\x04"], ids=["random", "pickle-header", "zip-header"])
+def test_random_bytes_are_called_corrupt_not_malicious(tmp_path: Path, head: bytes) -> None:
+    path = tmp_path / "noise.pt"
+    path.write_bytes(head + random.Random(0).randbytes(4096))
+    with pytest.raises(CheckpointError, match=r"cannot read checkpoint .*noise\.pt: the file is (not a checkpoint or is|truncated or) corrupt") as info:
+        load_checkpoint(path)
+    assert "arbitrary code" not in str(info.value)
+
+
+def test_a_directory_is_not_called_missing(tmp_path: Path) -> None:
+    with pytest.raises(CheckpointError, match=r"is a directory, not a checkpoint file"):
+        load_checkpoint(tmp_path)
+
+
 def test_a_truncated_checkpoint_names_the_file(tmp_path: Path) -> None:
     path = save_checkpoint(tmp_path / "model.pt", sample_checkpoint())
     data = path.read_bytes()

@@ -6,51 +6,126 @@ import functools
 import json
 import os
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, NoReturn
 
 import typer
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
-from rac_core.config import ConfigError, config_schema, load_config
+from rac_core.config import config_schema, load_config
 from rac_core.plugins import get_host
 
-app = typer.Typer(help="rac: robot-aware visual control.", no_args_is_help=True, add_completion=False)
-config_app = typer.Typer(help="Validate configs and print their schema.", no_args_is_help=True)
-app.add_typer(config_app, name="config")
-dataset_app = typer.Typer(help="Inspect collected datasets.", no_args_is_help=True)
-app.add_typer(dataset_app, name="dataset")
-evaluate_app = typer.Typer(help="Evaluate trained models.", no_args_is_help=True)
-app.add_typer(evaluate_app, name="evaluate")
-experiment_app = typer.Typer(help="Run the paper's experiments and write their reports.", no_args_is_help=True)
-app.add_typer(experiment_app, name="experiment")
+console = Console(markup=False)  # text from files and plugins is never markup
+errors = Console(stderr=True, markup=False)
 
-console = Console()
-errors = Console(stderr=True)
+_MESSAGE_LIMIT = 4000  # characters of one error message; the rest is cut (RAC_DEBUG=1 shows it all)
+
+
+def _debug() -> bool:
+    return os.environ.get("RAC_DEBUG", "").strip() not in ("", "0")
+
+
+def _user_error_types() -> tuple[type[BaseException], ...]:
+    """Errors that mean bad input, a missing or unreadable file or a broken plugin, not a bug in rac."""
+    import torch
+    import yaml
+
+    from rac_core.build import BuildError
+    from rac_core.data.collect import CollectError
+    from rac_core.data.shards import ShardError
+    from rac_core.protocols import ContractError
+    from rac_core.registry import UnknownKindError
+    from rac_core.training.checkpoints import CheckpointError
+
+    return (
+        ValueError,  # ConfigError, pydantic's ValidationError, UnicodeDecodeError, CalibrationError, ...
+        OSError,  # missing, unreadable, read-only, full disk
+        MemoryError,
+        torch.OutOfMemoryError,
+        yaml.YAMLError,
+        UnknownKindError,
+        BuildError,
+        CheckpointError,
+        CollectError,
+        ShardError,
+        ContractError,
+    )
+
+
+def describe_error(exc: BaseException) -> str:
+    """The message of a user error, bounded in length: ``OSError`` as "path: reason", others as they say."""
+    if isinstance(exc, OSError) and exc.strerror and exc.filename is not None:
+        message = f"{exc.filename}: {exc.strerror}"
+        if exc.filename2 is not None:
+            message += f" ({exc.filename2})"
+    elif isinstance(exc, MemoryError):
+        message = f"out of memory{': ' + str(exc) if str(exc) else ''} (a smaller batch, image or sample count needs less)"
+    else:
+        message = str(exc).strip() or type(exc).__name__
+    if len(message) > _MESSAGE_LIMIT:
+        message = f"{message[:_MESSAGE_LIMIT]} ... ({len(message) - _MESSAGE_LIMIT} more characters; RAC_DEBUG=1 shows all)"
+    return message
+
+
+def fail(message: str, code: int = 1) -> NoReturn:
+    """Print ``error: message`` in red on stderr (never as markup) and exit with ``code``."""
+    errors.print(f"error: {message}", style="red", soft_wrap=True)
+    raise typer.Exit(code)
 
 
 def user_errors(command: Callable[..., Any]) -> Callable[..., Any]:
-    """Show bad input (unknown kind, invalid config or file) as one red message and exit 1.
+    """Show a user error (see :func:`_user_error_types`) as one red message and exit 1; Ctrl-C exits 130.
 
-    ``RAC_DEBUG=1`` re-raises with the traceback.
+    Anything else is a bug and keeps its traceback. ``--debug`` or ``RAC_DEBUG=1`` re-raises every error.
     """
 
     @functools.wraps(command)
     def run(*args: Any, **kwargs: Any) -> Any:
-        from pydantic import ValidationError
-
-        from rac_core.build import BuildError
-        from rac_core.registry import UnknownKindError
-
         try:
             return command(*args, **kwargs)
-        except (ConfigError, UnknownKindError, BuildError, ValidationError, ValueError, FileNotFoundError) as exc:
-            if os.environ.get("RAC_DEBUG"):
+        except (typer.Exit, typer.Abort, typer.TyperException):  # the command line's own exits and usage errors
+            raise
+        except KeyboardInterrupt as exc:
+            if _debug():
                 raise
-            errors.print(f"[red]error: {exc}[/red]", highlight=False)
-            raise typer.Exit(1) from None
+            detail = str(exc).strip()
+            fail(f"interrupted{': ' + detail if detail else ''}", 130)
+        except Exception as exc:
+            if _debug() or not isinstance(exc, _user_error_types()):
+                raise
+            fail(describe_error(exc))
 
+    run.handles_user_errors = True  # type: ignore[attr-defined]
     return run
+
+
+class _Typer(typer.Typer):
+    """A ``Typer`` whose every command goes through :func:`user_errors`."""
+
+    def command(self, *args: Any, **kwargs: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+        register = super().command(*args, **kwargs)
+        return lambda function: register(user_errors(function))
+
+
+app = _Typer(help="rac: robot-aware visual control.", no_args_is_help=True, add_completion=False)
+config_app = _Typer(help="Validate configs and print their schema.", no_args_is_help=True)
+app.add_typer(config_app, name="config")
+dataset_app = _Typer(help="Inspect collected datasets.", no_args_is_help=True)
+app.add_typer(dataset_app, name="dataset")
+evaluate_app = _Typer(help="Evaluate trained models.", no_args_is_help=True)
+app.add_typer(evaluate_app, name="evaluate")
+experiment_app = _Typer(help="Run the paper's experiments and write their reports.", no_args_is_help=True)
+app.add_typer(experiment_app, name="experiment")
+
+
+@app.callback()
+def options(
+    debug: bool = typer.Option(False, "--debug", help="Show the traceback of every error (same as RAC_DEBUG=1)."),
+) -> None:
+    """rac: robot-aware visual control."""
+    if debug:
+        os.environ["RAC_DEBUG"] = "1"
 
 
 @app.command("plugins")
@@ -65,30 +140,26 @@ def plugins_command(
     for info in host.plugins:
         dist = f"{info.distribution} {info.version}"
         if info.status != "loaded":
-            status = info.status if info.error is None else f"[red]{info.status}[/red]"
+            status = Text(info.status, style="red" if info.error is not None else "")
             table.add_row("-", "-", info.name, dist, status, info.error or "")
             continue
         if not info.kinds:
             table.add_row("-", "-", info.name, dist, "loaded", "registers nothing")
         for component, name in info.kinds:
             table.add_row(component, name, info.name, dist, "ok", host.registry.get(component, name).description)
-    wide = Console(width=max(console.width, 140)) if not console.is_terminal else console
+    wide = Console(width=max(console.width, 140), markup=False) if not console.is_terminal else console
     wide.print(table)
     if verbose:
         for info in host.failed():
-            errors.print(f"[bold]{info.name}[/bold] ({info.distribution} {info.version}):\n{info.details}")
+            errors.print(Text.assemble((info.name, "bold"), f" ({info.distribution} {info.version}):\n{info.details}"))
 
 
 @config_app.command("validate")
 def config_validate(file: Path = typer.Argument(..., help="YAML config file.")) -> None:
     """Check a controller config against the installed kinds."""
-    try:
-        cfg = load_config(file)
-    except ConfigError as exc:
-        errors.print(f"[red]{exc}[/red]", highlight=False)
-        raise typer.Exit(1) from None
+    cfg = load_config(file)
     kinds = ", ".join(f"{c}={getattr(cfg, c).kind}" for c in ("robot", "world_model", "cost", "planner"))
-    console.print(f"{file}: valid ({kinds}; {len(cfg.cameras)} camera(s))", highlight=False)
+    console.print(f"{file}: valid ({kinds}; {len(cfg.cameras)} camera(s))")
 
 
 @config_app.command("schema")
@@ -119,13 +190,11 @@ def calibrate_command(
     try:
         result = run_calibration(correspondences, intrinsics, out, name=name)
     except CalibrationError as exc:
-        errors.print(f"[red]calibration failed: {exc}[/red]", highlight=False)
-        raise typer.Exit(1) from None
+        fail(f"calibration failed: {describe_error(exc)}")
     centre = ", ".join(f"{v:.3f}" for v in result.camera.center)
     console.print(
         f"wrote {out}: {len(result.residuals_px)} points, reprojection RMSE {result.rmse_px:.2f} px, "
         f"max {result.residuals_px.max():.2f} px; camera centre ({centre}) m",
-        highlight=False,
     )
 
 
@@ -140,7 +209,6 @@ def _shard(value: str) -> tuple[int, int]:
 
 
 @app.command("collect")
-@user_errors
 def collect_command(
     robot: str = typer.Option("so101", help="Robot kind (see `rac plugins`)."),
     episodes: int = typer.Option(..., min=1, help="Number of episodes."),
@@ -173,7 +241,6 @@ def collect_command(
     console.print(
         f"{out}: wrote {len(result.written)} shard(s), skipped {len(result.skipped)} finished; "
         f"{result.episodes} episodes, {result.frames} frames in {result.seconds:.1f} s",
-        highlight=False,
     )
 
 
@@ -188,13 +255,11 @@ def _report(result, out: Path) -> None:
     console.print(
         f"{out}: {result.kind} at step {result.step}, loss {result.loss:.4f}, "
         f"{result.samples_per_s:.1f} samples/s; checkpoint {result.checkpoint}",
-        highlight=False,
         soft_wrap=True,
     )
 
 
 @app.command("train")
-@user_errors
 def train_command(
     data: list[Path] = typer.Option(..., "--data", "-d", help="Dataset folder; repeat to mix robots."),
     out: Path = typer.Option(..., "--out", "-o", help="Run folder (an existing run there is resumed)."),
@@ -221,7 +286,6 @@ def train_command(
 
 
 @app.command("finetune")
-@user_errors
 def finetune_command(
     checkpoint: Path = typer.Argument(..., help="Checkpoint of a trained world model."),
     data: list[Path] = typer.Option(..., "--data", "-d", help="Target-robot dataset folder."),
@@ -249,7 +313,6 @@ def _named(values: list[str], what: str) -> dict[str, Path]:
 
 
 @evaluate_app.command("prediction")
-@user_errors
 def evaluate_prediction_command(
     model: list[str] = typer.Option(..., "--model", "-m", help="NAME=CHECKPOINT; repeat for each table row."),
     data: list[str] = typer.Option(..., "--data", "-d", help="NAME=DATASET_DIR; repeat for each table column."),
@@ -277,11 +340,10 @@ def evaluate_prediction_command(
         for name, path in _named(data, "--data").items()
     }
     results = evaluate_prediction(models, datasets, out, samples=samples, max_sequences=max_sequences, device=device)
-    console.print(results.to_markdown(), highlight=False, soft_wrap=True)
+    console.print(results.to_markdown(), soft_wrap=True)
 
 
 @app.command("control")
-@user_errors
 def control_command(
     config: Path = typer.Option(..., "--config", "-c", help="Controller YAML (robot, world model, cost, planner, cameras)."),
     task: str = typer.Option("push", help="Task: push or pick_place."),
@@ -308,13 +370,11 @@ def control_command(
         f"{out}: {summary['successes']}/{summary['episodes']} succeeded ({summary['success_rate']:.0%}, 95% CI "
         f"{low:.0%}-{high:.0%}); final distance mean {100 * summary['final_distance_mean']:.1f} cm; "
         f"{summary['planning_seconds_per_action']:.2f} s planning per action",
-        highlight=False,
         soft_wrap=True,
     )
 
 
 @app.command("demo")
-@user_errors
 def demo_command(
     seed: int = typer.Option(0, help="Seed of data, training, planning and task instances (same seed: finished stages reused)."),
     runs: Path = typer.Option(Path("runs"), help="Runs folder: stages in RUNS/stages, the report in RUNS/<timestamp>/."),
@@ -327,7 +387,6 @@ def demo_command(
 
 
 @experiment_app.command("transfer")
-@user_errors
 def experiment_transfer_command(
     config: Path = typer.Option(Path("configs/transfer.yaml"), "--config", "-c", help="Experiment YAML (see docs/experiments.md)."),
     runs: Path = typer.Option(Path("runs"), help="Runs folder: stages in RUNS/stages, the report in RUNS/<timestamp>/."),
@@ -346,7 +405,6 @@ def experiment_transfer_command(
 
 
 @experiment_app.command("cost-isolation")
-@user_errors
 def experiment_cost_isolation_command(
     config: Path = typer.Option(Path("configs/cost_isolation.yaml"), "--config", "-c", help="Study YAML (see docs/experiments.md)."),
     out: Path = typer.Option(Path("runs/cost_isolation"), "--out", "-o", help="Folder for results.json, the plot, the report and each cost's episodes."),
@@ -361,10 +419,9 @@ def experiment_cost_isolation_command(
         console.print(
             f"{name}: {r['successes']}/{r['episodes']} succeeded ({r['success_rate']:.0%}, 95% CI {low:.0%}-{high:.0%}); "
             f"final distance mean {100 * r['final_distance_mean']:.2f} cm; {r['planning_seconds_per_action']:.2f} s per planning step",
-            highlight=False,
-            soft_wrap=True,
+                soft_wrap=True,
         )
-    console.print(f"wrote {out / 'results.json'}, {out / 'final_distances.png'} and {out / 'report.html'}", highlight=False)
+    console.print(f"wrote {out / 'results.json'}, {out / 'final_distances.png'} and {out / 'report.html'}")
 
 
 @dataset_app.command("info")
@@ -372,17 +429,19 @@ def dataset_info_command(
     directory: Path = typer.Argument(..., help="Folder of HDF5 shards (or one shard)."),
     verify: bool = typer.Option(False, "--verify", help="Read every byte through the checksums."),
 ) -> None:
-    """Summarise a dataset: episodes, frames, robots, image size, views, corrupt shards."""
+    """Summarise a dataset: episodes, frames, robots, image size, views, corrupt shards.
+
+    Exits 1 when a shard is corrupt or there is no shard at all.
+    """
     from rac_core.data import dataset_info
 
-    try:
-        info = dataset_info(directory, verify=verify)
-    except (FileNotFoundError, ValueError) as exc:
-        errors.print(f"[red]{exc}[/red]", highlight=False)
-        raise typer.Exit(1) from None
+    info = dataset_info(directory, verify=verify)
     console.print(info.to_table())
     if info.corrupt:
         raise typer.Exit(1)
+    if info.shards == 0:
+        unfinished = f" ({len(info.partial)} unfinished temp file(s): a collection may be running)" if info.partial else ""
+        fail(f"no dataset shards in {directory}{unfinished}")
 
 
 def main() -> None:  # pragma: no cover - console entry point

@@ -32,7 +32,16 @@ __all__ = [
     "WorldModel",
     "Cost",
     "Planner",
+    "ContractError",
 ]
+
+
+class ContractError(RuntimeError):
+    """A component returned something its protocol rules out (wrong type, shape or non-finite values).
+
+    The message names the component and what it returned; it is a defect of that component (often a
+    plugin), never of the user's input.
+    """
 
 
 @dataclass

@@ -10,7 +10,7 @@ import torch
 from rac_core.camera import Camera
 from rac_core.config import ControllerConfig
 from rac_core.images import to_model
-from rac_core.protocols import ActionBounds, Cost, Goal, Objective, Observation, Planner, RobotModel, WorldModel
+from rac_core.protocols import ActionBounds, ContractError, Cost, Goal, Objective, Observation, Planner, RobotModel, WorldModel
 
 __all__ = ["Controller", "PlanStep"]
 
@@ -98,7 +98,11 @@ class Controller:
                 start_images=start_images.to(prediction.images.device, prediction.images.dtype),
                 start_masks=start_masks.to(prediction.images.device),
             )
-            return self.cost(prediction, goal)
+            cost = self.cost(prediction, goal)
+            if not isinstance(cost, torch.Tensor) or tuple(cost.shape) != (actions.shape[0],):
+                got = f"shape {list(cost.shape)}" if isinstance(cost, torch.Tensor) else f"a {type(cost).__name__}"
+                raise ContractError(f"{self._component('cost')} returned {got}, expected a tensor [B] with B = {actions.shape[0]}")
+            return cost
 
         return evaluate
 
@@ -113,7 +117,7 @@ class Controller:
             return objective(actions)
 
         start = time.perf_counter()
-        plan = self.command(self.planner.plan(counted, self.bounds))
+        plan = self.command(self._checked_plan(self.planner.plan(counted, self.bounds)))
         seconds = time.perf_counter() - start
         cost = float(objective(plan.unsqueeze(0))[0])
         return PlanStep(action=plan[0], plan=plan, cost=cost, seconds=seconds, evaluations=evaluations)
@@ -127,6 +131,23 @@ class Controller:
     def act(self, observation: Observation, goal: Goal) -> torch.Tensor:
         """The action ``[A]`` to execute now."""
         return self.plan(observation, goal).action
+
+    def _component(self, component: str) -> str:
+        kind = getattr(getattr(self.config, component, None), "kind", None)
+        return f"{component} {kind!r}" if kind else f"{component} {type(getattr(self, component)).__name__}"
+
+    def _checked_plan(self, plan: object) -> torch.Tensor:
+        """The planner's result if it is a finite float tensor ``[T, A]``; else :class:`ContractError`."""
+        expected = f"[T, A] with A = {self.bounds.dim}"
+        if not isinstance(plan, torch.Tensor):
+            raise ContractError(f"{self._component('planner')} returned a {type(plan).__name__}, expected a tensor {expected}")
+        if plan.ndim != 2 or plan.shape[1] != self.bounds.dim or plan.shape[0] < 1 or not plan.is_floating_point():
+            raise ContractError(
+                f"{self._component('planner')} returned a {plan.dtype} tensor of shape {list(plan.shape)}, expected a float tensor {expected}"
+            )
+        if not bool(torch.isfinite(plan).all()):
+            raise ContractError(f"{self._component('planner')} returned non-finite actions")
+        return plan
 
     def _check_images(self, images: torch.Tensor, what: str) -> None:
         expected = (len(self.cameras), self.cameras[0].height, self.cameras[0].width, 3)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import yaml
 from rich.console import Console
+from rich.text import Text
 
 from rac_core.experiments.transfer import TransferConfig, run_transfer
 from rac_core.experiments.transfer_report import summary_lines, write_transfer_report
@@ -43,5 +44,5 @@ def run_experiment(config: TransferConfig, runs: Path, title: str, console: Cons
     atomic_write_text(folder / "config.yaml", yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False))
     md, html = write_transfer_report(results, folder, title, (time.perf_counter() - start) / 60)
     _append(runs / "RESULTS.md", summary_lines(results, title))
-    console.print(f"report: {md} and {html}", highlight=False, soft_wrap=True)
+    console.print(Text(f"report: {md} and {html}"), soft_wrap=True)
     return folder

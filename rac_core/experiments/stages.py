@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from rich.console import Console
+from rich.text import Text
 
 from rac_core.io import atomic_write_text
 
@@ -72,9 +73,9 @@ class StageRunner:
         if marker.is_file():
             record = json.loads(marker.read_text())
             stage = Stage(name, key, folder, True, 0.0, record.get("result"))
-            self.console.print(f"[green]✓[/green] {name}: reusing {folder}", highlight=False)
+            self.console.print(Text.assemble(("✓", "green"), f" {name}: reusing {folder}"))
         else:
-            self.console.rule(f"[bold]{name}[/bold]")
+            self.console.rule(Text(name, style="bold"))
             folder.mkdir(parents=True, exist_ok=True)
             start = time.perf_counter()
             result = function(folder)
@@ -82,7 +83,7 @@ class StageRunner:
             record = {"name": name, "settings": settings, "inputs": [s.key for s in inputs], "seconds": seconds, "result": result}
             atomic_write_text(marker, json.dumps(record, indent=1, default=str))
             stage = Stage(name, key, folder, False, seconds, result)
-            self.console.print(f"[green]✓[/green] {name}: done in {seconds / 60:.1f} min ({folder})", highlight=False)
+            self.console.print(Text.assemble(("✓", "green"), f" {name}: done in {seconds / 60:.1f} min ({folder})"))
         self.stages.append(stage)
         return stage
 

@@ -119,13 +119,29 @@ experiment_app = _Typer(help="Run the paper's experiments and write their report
 app.add_typer(experiment_app, name="experiment")
 
 
+_threads: int | None = None  # rac --threads
+
+
 @app.callback()
 def options(
     debug: bool = typer.Option(False, "--debug", help="Show the traceback of every error (same as RAC_DEBUG=1)."),
+    threads: int | None = typer.Option(
+        None, "--threads", min=1, help="Torch CPU threads (default: the free CPUs; RAC_THREADS sets it too)."
+    ),
 ) -> None:
     """rac: robot-aware visual control."""
+    global _threads
     if debug:
         os.environ["RAC_DEBUG"] = "1"
+    _threads = threads
+
+
+def _use_threads() -> None:
+    """Set torch's thread count for a compute command and say which (see :mod:`rac_core.threads`)."""
+    from rac_core.threads import configure_threads
+
+    choice = configure_threads(_threads)
+    errors.print(f"torch threads: {choice.threads} ({choice.reason})", style="dim")
 
 
 @app.command("plugins")
@@ -225,6 +241,7 @@ def collect_command(
     seed: int = typer.Option(0, help="Collection seed."),
 ) -> None:
     """Collect random-policy episodes in the MuJoCo tabletop (resumable)."""
+    _use_threads()
     import yaml
 
     from rac_core.data import collect
@@ -273,6 +290,7 @@ def train_command(
     seed: int = typer.Option(0),
 ) -> None:
     """Train a world model on collected data (Adam 3e-4, scheduled sampling, KL 1e-4)."""
+    _use_threads()
     import yaml
 
     from rac_core.training import TrainConfig, train
@@ -295,6 +313,7 @@ def finetune_command(
     batch_size: int = typer.Option(10, min=1),
 ) -> None:
     """Few-shot transfer: continue training a checkpoint on a few target-robot episodes."""
+    _use_threads()
     from rac_core.training import finetune, load_checkpoint
 
     source = load_checkpoint(checkpoint)
@@ -323,6 +342,7 @@ def evaluate_prediction_command(
     device: str = typer.Option("cpu"),
 ) -> None:
     """World-pixel PSNR / SSIM of models on datasets (the paper's Table 1), best of K samples."""
+    _use_threads()
     from rac_core.data import SequenceDataset
     from rac_core.eval.prediction import evaluate_prediction
     from rac_core.training import load_checkpoint
@@ -353,6 +373,7 @@ def control_command(
     gifs: bool = typer.Option(True, "--gifs/--no-gifs", help="Write a GIF per episode with the goal overlaid."),
 ) -> None:
     """Run closed-loop visual MPC episodes in the MuJoCo tabletop (resumes finished episodes)."""
+    _use_threads()
     import rac_core
     from rac_core.control.episodes import environment_for, make_task, run_episodes, summarise
 
@@ -381,6 +402,7 @@ def demo_command(
     config: Path | None = typer.Option(None, "--config", "-c", help="YAML overriding the demo's embedded defaults."),
 ) -> None:
     """SO-101 -> Franka zero-shot transfer, end to end on a CPU: collect, train RA and VF+State, push, report."""
+    _use_threads()
     from rac_core.experiments import load_transfer_config, run_experiment
 
     run_experiment(load_transfer_config(config, seed=seed), runs, "rac demo: zero-shot transfer from the SO-101 to the Franka", console)
@@ -395,6 +417,7 @@ def experiment_transfer_command(
     device: str | None = typer.Option(None, help="Override the training/planning device (cpu, cuda)."),
 ) -> None:
     """The paper's transfer tables: zero-shot prediction and control, multi-robot pretraining, few-shot, variants."""
+    _use_threads()
     from rac_core.experiments import load_transfer_config, run_experiment
 
     experiment = load_transfer_config(config, seed=seed)
@@ -411,6 +434,7 @@ def experiment_cost_isolation_command(
     episodes: int | None = typer.Option(None, min=1, help="Override the number of task instances."),
 ) -> None:
     """Robot-aware vs pixel cost with ground-truth dynamics on the same push instances (resumable)."""
+    _use_threads()
     from rac_core.eval.cost_isolation import load_study_config, run_cost_isolation
 
     results = run_cost_isolation(load_study_config(config, episodes=episodes), out)

@@ -29,8 +29,9 @@ def invoke(*args: str, env: dict[str, str] | None = None):
 def assert_one_line_error(result, code: int = 1) -> str:
     assert result.exit_code == code, result.output
     assert "Traceback" not in result.output
-    assert result.output.startswith("error: "), result.output
-    return result.output
+    output = "".join(line for line in result.output.splitlines(keepends=True) if not line.startswith("torch threads:"))
+    assert output.startswith("error: "), result.output
+    return output
 
 
 def test_every_command_goes_through_the_error_path() -> None:

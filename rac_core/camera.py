@@ -61,7 +61,10 @@ from rac_core.io import atomic_write_text
 if TYPE_CHECKING:  # mujoco is imported lazily: importing it fixes the GL backend (MUJOCO_GL) for the process.
     import mujoco
 
-__all__ = ["Camera", "CameraFileError", "Intrinsics", "read_json"]
+__all__ = ["Camera", "CameraFileError", "Intrinsics", "read_json", "JSON_MAX_BYTES"]
+
+JSON_MAX_BYTES = 4 * 1024 * 1024
+"""Largest camera, intrinsics or correspondence JSON file read (a camera file is under 2 kB)."""
 
 # Rows: MuJoCo camera axes expressed in OpenCV camera axes (and back: the matrix is its own inverse).
 _AXIS_FLIP = np.diag([1.0, -1.0, -1.0])
@@ -391,13 +394,26 @@ class Camera:
 
 
 def read_json(path: str | Path) -> Any:
-    """Parse a JSON file; raise :class:`CameraFileError` naming the file when it is missing or malformed."""
+    """Parse a JSON file of at most :data:`JSON_MAX_BYTES`; raise :class:`CameraFileError` naming the
+    file when it is missing, not a regular file, too large or malformed."""
+    path = Path(path)
+    if path.is_dir():
+        raise CameraFileError(f"{path}: is a directory, not a file")
+    if path.exists() and not path.is_file():  # a device or pipe could be endless
+        raise CameraFileError(f"{path}: is not a regular file")
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        with path.open("rb") as f:
+            data = f.read(JSON_MAX_BYTES + 1)
     except FileNotFoundError:
         raise CameraFileError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CameraFileError(f"{path}: cannot read: {exc}") from None
+    except OSError as exc:
+        raise CameraFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if len(data) > JSON_MAX_BYTES:
+        raise CameraFileError(f"{path}: larger than the limit of {JSON_MAX_BYTES:,} bytes for a camera or calibration file")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise CameraFileError(f"{path}: not UTF-8 text: byte 0x{data[exc.start]:02x} at offset {exc.start} cannot be decoded") from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:

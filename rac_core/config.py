@@ -10,46 +10,72 @@ A config names one kind per component slot; the fields beside ``kind`` belong to
 
 Step one validates the top level and reads each slot's ``kind``; step two validates the slot with
 that kind's registered config model. Every problem is collected and reported with its field path.
+
+Validation catches what would otherwise fail at build or run time; the shared field types and error
+helpers are in :mod:`rac_core.validation`.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, SerializeAsAny, ValidationError, create_model, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SerializeAsAny,
+    ValidationError,
+    create_model,
+    field_validator,
+    model_validator,
+)
 
 from rac_core.camera import Camera
 from rac_core.registry import COMPONENTS, ComponentConfig, Registry
+from rac_core.validation import (
+    QUOTE_CHARS,
+    ConfigError,
+    Device,
+    Finite,
+    Seed,
+    quote,
+    unique_names,
+    validation_problems,
+)
+from rac_core.yaml_files import YAMLFileError, read_yaml_mapping
 
-__all__ = ["CameraConfig", "ActionSpaceConfig", "ControllerConfig", "ConfigError", "load_config", "config_schema"]
+__all__ = [
+    "CameraConfig",
+    "ActionSpaceConfig",
+    "ControllerConfig",
+    "ConfigError",
+    "load_config",
+    "config_schema",
+    "validate_component",
+    "MAX_IMAGE_SIZE",
+]
 
 ConfigSource = Union["ControllerConfig", dict[str, Any], str, Path]
 
-
-class ConfigError(ValueError):
-    """A config is invalid. ``problems`` holds one ``(path, message)`` per problem.
-
-    Args:
-        problems: ``(field path, message)`` pairs, e.g. ``("cost.ee_weight", "Input should be a valid number (got 'x')")``.
-        source: the file (or ``<dict>``) the config came from.
-    """
-
-    def __init__(self, problems: list[tuple[str, str]], source: str = "<dict>") -> None:
-        self.problems = problems
-        self.source = source
-        lines = [f"{path}: {message}" if path else message for path, message in problems]
-        head = f"invalid config {source}" + (f" ({len(lines)} problems)" if len(lines) > 1 else "")
-        super().__init__(head + ":\n  " + "\n  ".join(lines))
-
+MAX_IMAGE_SIZE = 4096
+"""Largest image width or height in pixels (the paper's images are 64 x 48)."""
+MAX_NAME_CHARS = 64
+"""Longest camera name (it names views in files and messages)."""
+MIN_EYE_TARGET = 1e-3
+"""Closest a look-at camera's eye may be to its target, metres: nearer, the direction is undefined."""
 
 class CameraConfig(BaseModel):
     """One view: a calibrated camera file, or a look-at placement with a vertical field of view.
 
+    Validation loads ``file`` (a missing or invalid camera file fails here, naming the field), and
+    checks that a look-at camera can be built: finite ``eye`` and ``target`` at least 1 mm apart, not
+    looking straight up or down.
+
     Attributes:
-        name: view name.
-        width, height: image size in pixels (64 x 48 as in the paper).
+        name: view name, 1 to 64 characters.
+        width, height: image size in pixels (64 x 48 as in the paper), at most 4096.
         file: camera JSON file (e.g. written by ``rac calibrate``); overrides eye/target/fovy_deg.
         eye, target: camera position and the point it looks at, world frame, metres.
         fovy_deg: vertical field of view in degrees.
@@ -57,13 +83,35 @@ class CameraConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    name: str = "front"
-    width: int = Field(64, gt=0)
-    height: int = Field(48, gt=0)
+    name: str = Field("front", min_length=1, max_length=MAX_NAME_CHARS)
+    width: int = Field(64, gt=0, le=MAX_IMAGE_SIZE, description=f"image width in pixels, 1 to {MAX_IMAGE_SIZE}")
+    height: int = Field(48, gt=0, le=MAX_IMAGE_SIZE, description=f"image height in pixels, 1 to {MAX_IMAGE_SIZE}")
     file: Path | None = None
-    eye: tuple[float, float, float] | None = (0.75, 0.0, 0.55)
-    target: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    eye: tuple[Finite, Finite, Finite] | None = (0.75, 0.0, 0.55)
+    target: tuple[Finite, Finite, Finite] = (0.0, 0.0, 0.0)
     fovy_deg: float = Field(45.0, gt=0, lt=180)
+
+    @field_validator("file")
+    @classmethod
+    def _loadable(cls, file: Path | None) -> Path | None:
+        if file is not None:
+            Camera.load(file)  # a CameraFileError (a ValueError) names the file and what is wrong in it
+        return file
+
+    @model_validator(mode="after")
+    def _placeable(self) -> "CameraConfig":
+        if self.file is not None:
+            return self
+        if self.eye is None:
+            raise ValueError(f"camera {self.name!r}: give either 'file' or 'eye'")
+        distance = math.dist(self.eye, self.target)
+        if distance < MIN_EYE_TARGET:
+            raise ValueError(
+                f"camera {self.name!r}: eye {self.eye} and target {self.target} are {distance:.2g} m apart; "
+                f"they must be at least {MIN_EYE_TARGET * 1000:g} mm apart"
+            )
+        self.to_camera()  # what look_at refuses (e.g. looking straight down) is refused here
+        return self
 
     def to_camera(self) -> Camera:
         """The :class:`Camera` this config describes (loads ``file`` when given)."""
@@ -88,8 +136,8 @@ class ActionSpaceConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    low: tuple[float, ...] = (-0.05, -0.05)
-    high: tuple[float, ...] = (0.05, 0.05)
+    low: tuple[Finite, ...] = (-0.05, -0.05)
+    high: tuple[Finite, ...] = (0.05, 0.05)
     binary_gripper: bool = False
 
     @model_validator(mode="after")
@@ -115,10 +163,10 @@ class ControllerConfig(BaseModel):
 
     Attributes:
         robot, world_model, cost, planner: one kind each, with that kind's fields.
-        cameras: the views, in order (at least one).
+        cameras: the views, in order (at least one, names unique).
         action: action-space bounds the planner searches within.
-        device: torch device, e.g. ``cpu`` or ``cuda:0``.
-        seed: random seed of planning.
+        device: torch device, e.g. ``cpu`` or ``cuda:0`` (the syntax is checked, not that it exists).
+        seed: random seed of planning, 0 to 2**32 - 1.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -129,39 +177,64 @@ class ControllerConfig(BaseModel):
     planner: SerializeAsAny[ComponentConfig]
     cameras: list[CameraConfig] = Field(default_factory=lambda: [CameraConfig()], min_length=1)
     action: ActionSpaceConfig = Field(default_factory=ActionSpaceConfig)
-    device: str = "cpu"
-    seed: int = 0
+    device: Device = "cpu"
+    seed: Seed = 0
+
+    @field_validator("cameras")
+    @classmethod
+    def _unique_cameras(cls, cameras: list[CameraConfig]) -> list[CameraConfig]:
+        unique_names(cameras)
+        return cameras
 
 
 def _read(source: ConfigSource) -> tuple[dict[str, Any], str]:
     if isinstance(source, (str, Path)):
         path = Path(source)
-        if not path.is_file():
-            raise ConfigError([("", f"config file not found: {path}")], str(path))
         try:
-            data = yaml.safe_load(path.read_text())
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-            problem = getattr(exc, "problem", None) or str(exc)
-            raise ConfigError([("", f"not valid YAML{where}: {problem}")], str(path)) from None
-        if not isinstance(data, dict):
-            raise ConfigError([("", f"expected a mapping at the top level, got {type(data).__name__}")], str(path))
-        return data, str(path)
+            return read_yaml_mapping(path, "config file"), str(path)
+        except FileNotFoundError as exc:
+            raise ConfigError([("", str(exc))], str(path)) from None
+        except YAMLFileError as exc:
+            raise ConfigError([("", exc.problem)], str(path)) from None
     if isinstance(source, dict):
         return source, "<dict>"
     raise TypeError(f"config must be a dict, a YAML path or a ControllerConfig, got {type(source).__name__}")
 
 
-def _problems(error: ValidationError, prefix: str) -> list[tuple[str, str]]:
-    out = []
-    for e in error.errors():
-        path = ".".join(str(p) for p in (prefix, *e["loc"]) if p != "")
-        message = e["msg"]
-        if e["type"] != "missing" and "input" in e and not isinstance(e["input"], dict):
-            message += f" (got {e['input']!r})"
-        out.append((path, message))
-    return out
+def validate_component(
+    component: str, raw: Any, registry: Registry, prefix: str | None = None
+) -> tuple[ComponentConfig | None, list[tuple[str, str]]]:
+    """Validate one component section (``{kind: ..., <fields>}``, or the bare kind) with its kind's model.
+
+    Args:
+        component: ``robot``, ``world_model``, ``cost`` or ``planner``.
+        raw: the section, ``None`` when it is missing.
+        registry: the installed kinds.
+        prefix: the section's path in messages (default: ``component``).
+
+    Returns:
+        The validated section (None when invalid) and its problems; an unknown or missing kind lists
+        the installed kinds.
+    """
+    prefix = component if prefix is None else prefix
+    label = component.replace("_", " ")
+    if raw is None:
+        installed = registry.names(component)
+        hint = f"installed {label} kinds: {', '.join(installed)}" if installed else f"no {label} kinds are installed"
+        return None, [(prefix, f"missing section; give {{kind: ...}} ({hint})")]
+    if isinstance(raw, str):  # shorthand: `planner: cem`
+        raw = {"kind": raw}
+    if not isinstance(raw, dict) or "kind" not in raw:
+        return None, [(f"{prefix}.kind", f"field required ({label} section must name its kind)")]
+    kind = raw["kind"]
+    if not isinstance(kind, str) or kind not in registry.names(component):
+        name = kind if isinstance(kind, str) and len(kind) <= QUOTE_CHARS else quote(kind)
+        return None, [(f"{prefix}.kind", registry.describe_unknown(component, name))]
+    model = registry.get(component, kind).config_model
+    try:
+        return model.model_validate(raw, context={"registry": registry}), []
+    except ValidationError as exc:
+        return None, validation_problems(exc, prefix)
 
 
 def load_config(source: ConfigSource, registry: Registry | None = None) -> ControllerConfig:
@@ -180,33 +253,17 @@ def load_config(source: ConfigSource, registry: Registry | None = None) -> Contr
     problems: list[tuple[str, str]] = []
     sections: dict[str, Any] = {}
     for component in COMPONENTS:
-        raw = data.get(component)
-        label = component.replace("_", " ")
-        if raw is None:
-            installed = registry.names(component)
-            hint = f"installed {label} kinds: {', '.join(installed)}" if installed else f"no {label} kinds are installed"
-            problems.append((component, f"missing section; give {{kind: ...}} ({hint})"))
-            continue
-        if isinstance(raw, str):  # shorthand: `planner: cem`
-            raw = {"kind": raw}
-        if not isinstance(raw, dict) or "kind" not in raw:
-            problems.append((f"{component}.kind", f"field required ({label} section must name its kind)"))
-            continue
-        if raw["kind"] not in registry.names(component):
-            problems.append((f"{component}.kind", registry.describe_unknown(component, str(raw["kind"]))))
-            continue
-        model = registry.get(component, raw["kind"]).config_model
-        try:
-            sections[component] = model.model_validate(raw, context={"registry": registry})
-        except ValidationError as exc:
-            problems.extend(_problems(exc, component))
+        section, found = validate_component(component, data.get(component), registry)
+        problems.extend(found)
+        if section is not None:
+            sections[component] = section
     rest = {k: v for k, v in data.items() if k not in COMPONENTS}
     try:
         # Placeholders stand in for the component sections so the rest is validated in the same pass.
         placeholders = {c: ComponentConfig(kind="?") for c in COMPONENTS}
         top = ControllerConfig.model_validate({**placeholders, **rest})
     except ValidationError as exc:
-        problems.extend(_problems(exc, ""))
+        problems.extend(validation_problems(exc))
         top = None
     if problems or top is None:
         raise ConfigError(problems, origin)

@@ -31,12 +31,24 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from rac_core.config import CameraConfig
-from rac_core.io import atomic_write_bytes, atomic_write_text, read_yaml_mapping
+from rac_core.config import CameraConfig, ConfigError, load_config
+from rac_core.io import atomic_write_bytes, atomic_write_text
+from rac_core.validation import (
+    Device,
+    PositiveFinite,
+    Seed,
+    load_model_file,
+    quote,
+    unique_names,
+)
 
-__all__ = ["CostIsolationConfig", "controller_config", "load_study_config", "run_cost_isolation", "write_report"]
+__all__ = ["CostIsolationConfig", "check_controllers", "controller_config", "load_study_config", "run_cost_isolation", "write_report"]
 
 PAPER = {"ra": 0.95, "pixel": 0.16}  # success rates in the paper's appendix (10 cm push, simulated Fetch)
+MAX_DISTANCE = 0.5  # metres: the table's half-width; a goal, threshold or step beyond it leaves the table
+MAX_EPISODES = 10_000
+MAX_STEPS = 100
+MAX_THREADS = 256
 
 
 def _default_planner() -> dict[str, Any]:
@@ -62,13 +74,17 @@ def _default_cameras() -> list[CameraConfig]:
 class CostIsolationConfig(BaseModel):
     """Settings of the cost study.
 
+    Distances are finite and at most 0.5 m (the table's half-width), and the success threshold is
+    below the goal distance: at or above it, an object that never moved would count as a success.
+
     Attributes:
         robot: robot kind (see ``rac plugins``).
-        episodes: task instances, shared by every cost (the paper: at least 50).
+        episodes: task instances, shared by every cost (the paper: at least 50), at most 10 000.
         seed: seed of the first instance (instance i is sampled from ``seed + i``); also the
-            controllers' planning seed.
-        steps: actions per episode.
-        success_threshold: success when the object ends this close to its goal, metres.
+            controllers' planning seed. 0 to 2**32 - 1.
+        steps: actions per episode, at most 100.
+        success_threshold: success when the object ends this close to its goal, metres; below
+            ``goal_distance``.
         goal_distance: how far the goal lies from the object's start, metres.
         action_bound: each action's dx and dy lie in [-action_bound, action_bound] metres.
         lift_bound: each action's height change dz lies in [-lift_bound, lift_bound] metres, so the
@@ -76,8 +92,8 @@ class CostIsolationConfig(BaseModel):
             gripper held (0, closed). 0: (dx, dy) at the push height.
         planner: the planner section of every controller (any installed planner kind).
         costs: name -> cost section; each name gets its own folder ``out/<name>/``.
-        cameras: the views (the controllers' and the environment's).
-        threads: simulator threads of the ground-truth world model (0: one per CPU).
+        cameras: the views (the controllers' and the environment's), names unique.
+        threads: simulator threads of the ground-truth world model (0: one per CPU), at most 256.
         device: torch device of the controllers.
         gifs: write a GIF per episode (the report shows a few).
     """
@@ -85,18 +101,18 @@ class CostIsolationConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     robot: str = "franka"
-    episodes: int = Field(50, ge=1)
-    seed: int = Field(0, ge=0)
-    steps: int = Field(5, ge=1)
-    success_threshold: float = Field(0.01, gt=0)
-    goal_distance: float = Field(0.06, gt=0)
-    action_bound: float = Field(0.03, gt=0)
-    lift_bound: float = Field(0.03, ge=0)
+    episodes: int = Field(50, ge=1, le=MAX_EPISODES)
+    seed: Seed = 0
+    steps: int = Field(5, ge=1, le=MAX_STEPS)
+    success_threshold: PositiveFinite = Field(0.01, le=MAX_DISTANCE)
+    goal_distance: PositiveFinite = Field(0.06, le=MAX_DISTANCE)
+    action_bound: PositiveFinite = Field(0.03, le=MAX_DISTANCE)
+    lift_bound: float = Field(0.03, ge=0, le=MAX_DISTANCE, allow_inf_nan=False)
     planner: dict[str, Any] = Field(default_factory=_default_planner)
     costs: dict[str, dict[str, Any]] = Field(default_factory=_default_costs, min_length=1)
     cameras: list[CameraConfig] = Field(default_factory=_default_cameras, min_length=1)
-    threads: int = Field(0, ge=0)
-    device: str = "cpu"
+    threads: int = Field(0, ge=0, le=MAX_THREADS)
+    device: Device = "cpu"
     gifs: bool = True
 
     @field_validator("costs")
@@ -104,15 +120,26 @@ class CostIsolationConfig(BaseModel):
     def _check_costs(cls, costs: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
         for name, section in costs.items():
             if not name or not name.replace("_", "").replace("-", "").isalnum():
-                raise ValueError(f"cost name {name!r} must be a non-empty identifier (it names a folder)")
+                raise ValueError(f"cost name {quote(name)} must be a non-empty identifier (it names a folder)")
             if not isinstance(section, dict) or "kind" not in section:
-                raise ValueError(f"cost {name!r} must be a section with a kind, e.g. {{kind: ra}}, got {section!r}")
+                raise ValueError(f"cost {quote(name)} must be a section with a kind, e.g. {{kind: ra}}, got {quote(section)}")
         return costs
+
+    @field_validator("cameras")
+    @classmethod
+    def _unique_cameras(cls, cameras: list[CameraConfig]) -> list[CameraConfig]:
+        unique_names(cameras)
+        return cameras
 
     @model_validator(mode="after")
     def _check_sections(self) -> "CostIsolationConfig":
         if "kind" not in self.planner:
-            raise ValueError(f"planner must name its kind, e.g. {{kind: cem}}, got {self.planner!r}")
+            raise ValueError(f"planner must name its kind, e.g. {{kind: cem}}, got {quote(self.planner)}")
+        if self.success_threshold >= self.goal_distance:
+            raise ValueError(
+                f"success_threshold ({self.success_threshold:g} m) must be below goal_distance ({self.goal_distance:g} m): "
+                "otherwise an object that never moved counts as a success"
+            )
         return self
 
     def push(self):
@@ -124,15 +151,50 @@ class CostIsolationConfig(BaseModel):
 
 def load_study_config(path: Path, **overrides: Any) -> CostIsolationConfig:
     """Read a study config from YAML (missing fields take their defaults), with ``overrides`` on top
-    (None values ignored).
+    (None values ignored), and validate the controller of every cost.
+
+    An empty file is refused: it is more likely a mistake than a request for the whole default
+    study, which ``{}`` asks for.
 
     Raises:
         FileNotFoundError: no such file.
-        ValueError: not a YAML mapping, or invalid values (pydantic's message names the fields).
+        ConfigError: the file is empty, unreadable or not a mapping, or a study field or a
+            controller section is invalid; the message names the file and each field.
     """
-    data = read_yaml_mapping(path, "study config")
-    data.update({k: v for k, v in overrides.items() if v is not None})
-    return CostIsolationConfig.model_validate(data)
+    config = load_model_file(CostIsolationConfig, path, "study config", overrides, allow_empty=False)
+    check_controllers(config, str(path))
+    return config
+
+
+def check_controllers(config: CostIsolationConfig, source: str = "<cost-isolation study>") -> dict[str, dict[str, Any]]:
+    """The controller config of every cost (:func:`controller_config`), each validated.
+
+    Raises:
+        ConfigError: every problem of every controller, named by the study's fields (e.g.
+            ``costs.ra.ee_weight``, ``planner.samples``) and ``source``.
+    """
+    sections, problems = {}, []
+    for name in config.costs:
+        sections[name] = controller_config(config, name)
+        try:
+            load_config(sections[name])
+        except ConfigError as exc:
+            problems += [(_study_field(path, name), message) for path, message in exc.problems]
+    if problems:
+        raise ConfigError(list(dict.fromkeys(problems)), source)  # shared sections fail once, not per cost
+    return sections
+
+
+def _study_field(path: str, cost: str) -> str:
+    """The study field behind the controller field ``path`` of cost ``cost``'s controller."""
+    head, _, rest = path.partition(".")
+    if head == "cost":
+        return f"costs.{cost}" + (f".{rest}" if rest else "")
+    if head == "robot":
+        return "robot"
+    if path == "world_model.threads":
+        return "threads"
+    return path  # planner.*, cameras.*, device and seed are the study's own
 
 
 def controller_config(config: CostIsolationConfig, cost: str) -> dict[str, Any]:
@@ -190,14 +252,11 @@ def run_cost_isolation(config: CostIsolationConfig, out: Path, progress: bool = 
             study with other settings.
     """
     import rac_core
-    from rac_core.config import load_config
     from rac_core.control.episodes import environment_for, run_episodes, summarise
     from rac_core.sim.tasks import PushTask
 
     out = Path(out)
-    sections = {name: controller_config(config, name) for name in config.costs}
-    for section in sections.values():
-        load_config(section)  # every problem of every controller before the first episode
+    sections = check_controllers(config)  # every problem of every controller before the first episode
     out.mkdir(parents=True, exist_ok=True)
     _check_resumable(config, out)
     task = PushTask(config.push())

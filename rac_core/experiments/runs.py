@@ -6,6 +6,7 @@ from __future__ import annotations
 import time
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 import yaml
 from rich.console import Console
@@ -13,16 +14,35 @@ from rich.text import Text
 
 from rac_core.experiments.transfer import TransferConfig, run_transfer
 from rac_core.experiments.transfer_report import summary_lines, write_transfer_report
-from rac_core.io import atomic_write_text, read_yaml_mapping
+from rac_core.io import atomic_write_text
+from rac_core.validation import validate_model
+from rac_core.yaml_files import read_yaml_mapping
 
 __all__ = ["run_experiment", "load_transfer_config"]
 
 
-def load_transfer_config(path: Path | None, **overrides: object) -> TransferConfig:
-    """A :class:`TransferConfig` from a YAML file (or the defaults) with top-level overrides."""
+def load_transfer_config(path: Path | None, **overrides: Any) -> TransferConfig:
+    """A :class:`TransferConfig` from a YAML file (or the defaults), validated with the overrides.
+
+    Args:
+        path: the experiment YAML (None: the embedded defaults).
+        overrides: top-level fields set over the file's (None values keep the file's); a mapping given
+            for a section (e.g. ``train={"device": "cuda"}``) updates that section's fields.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ConfigError: the file cannot be read or a field (overrides included) is invalid, naming the file.
+    """
     fields = read_yaml_mapping(path, "experiment config") if path is not None else {}
-    fields.update({k: v for k, v in overrides.items() if v is not None})
-    return TransferConfig.model_validate(fields)
+    for name, value in overrides.items():
+        if isinstance(value, dict):
+            value = {k: v for k, v in value.items() if v is not None}
+            section = fields.get(name)
+            if isinstance(section, dict):
+                value = {**section, **value}
+        if value is not None:
+            fields[name] = value
+    return validate_model(TransferConfig, fields, str(path) if path is not None else "<defaults>")
 
 
 def _append(path: Path, lines: list[str]) -> None:

@@ -23,12 +23,30 @@ Stages (each cached by :class:`~rac_core.experiments.stages.StageRunner`):
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 from rich.console import Console
 
+from rac_core.config import validate_component
 from rac_core.experiments.stages import Stage, StageRunner
+from rac_core.registry import Registry
+from rac_core.training.trainer import MAX_BATCH_SIZE, MAX_STEPS, TrainConfig
+from rac_core.validation import (
+    Device,
+    Finite,
+    PositiveFinite,
+    Seed,
+    quote,
+    validation_problems,
+)
 
 __all__ = [
     "CollectSettings",
@@ -48,6 +66,13 @@ __all__ = [
 MODEL_LABELS = {"ra": "RA", "vf": "VF", "vf_state": "VF+State", "simulator": "Simulator"}
 COST_LABELS = {"ra": "RA", "pixel": "Pixel"}
 _EVAL_SEED_OFFSET = 1_000_000  # held-out episodes never share a seed with training episodes
+# Bounds far above any real run, below what would exhaust memory or disk.
+MAX_EPISODES = 100_000  # collected episodes per robot
+MAX_CONTROL_EPISODES = 10_000
+MAX_LENGTH = 1000  # frames per collected episode
+MAX_ACTIONS = 100  # actions per control episode
+MAX_WORKERS = 256
+MAX_SAMPLES = 100  # sampled futures per prediction
 
 
 class _Settings(BaseModel):
@@ -58,16 +83,16 @@ class CollectSettings(_Settings):
     """Random-policy data.
 
     Attributes:
-        episodes: training episodes per robot.
-        eval_episodes: held-out episodes per evaluated robot (never trained on).
-        length: frames per episode.
-        workers: collection processes.
+        episodes: training episodes per robot, at most 100 000.
+        eval_episodes: held-out episodes per evaluated robot (never trained on), at most 10 000.
+        length: frames per episode, 7 to 1000.
+        workers: collection processes, at most 256.
     """
 
-    episodes: int = Field(600, ge=1)
-    eval_episodes: int = Field(20, ge=1)
-    length: int = Field(30, ge=7)
-    workers: int = Field(2, ge=1)
+    episodes: int = Field(600, ge=1, le=MAX_EPISODES)
+    eval_episodes: int = Field(20, ge=1, le=MAX_CONTROL_EPISODES)
+    length: int = Field(30, ge=7, le=MAX_LENGTH)
+    workers: int = Field(2, ge=1, le=MAX_WORKERS)
 
 
 class TrainSettings(_Settings):
@@ -81,24 +106,33 @@ class TrainSettings(_Settings):
 
     Attributes:
         preset: ``cpu`` or ``paper``.
-        steps: optimizer steps per model.
-        batch_size: samples per step.
-        lr: Adam learning rate.
-        schedule_k: scheduled-sampling constant.
+        steps: optimizer steps per model, at most 10 000 000.
+        batch_size: samples per step, at most 4096.
+        lr: Adam learning rate (finite, positive).
+        schedule_k: scheduled-sampling constant (finite, positive).
         occluder_probability: share of sequences with random occluders added to the robot masks
             (``ra`` only; 0 trains as in the paper).
-        device: ``cpu`` or ``cuda``.
-        extra: any further :class:`~rac_core.training.TrainConfig` fields.
+        device: ``cpu`` or ``cuda`` (any torch device string).
+        extra: any further :class:`~rac_core.training.TrainConfig` fields, validated as such.
     """
 
-    preset: str = "cpu"
-    steps: int = Field(3000, ge=1)
-    batch_size: int = Field(16, ge=1)
-    lr: float = Field(1e-3, gt=0)
-    schedule_k: float = Field(300.0, gt=0)
+    preset: Literal["cpu", "paper"] = "cpu"
+    steps: int = Field(3000, ge=1, le=MAX_STEPS)
+    batch_size: int = Field(16, ge=1, le=MAX_BATCH_SIZE)
+    lr: PositiveFinite = 1e-3
+    schedule_k: PositiveFinite = 300.0
     occluder_probability: float = Field(0.0, ge=0.0, le=1.0)
-    device: str = "cpu"
+    device: Device = "cpu"
     extra: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("extra")
+    @classmethod
+    def _training_fields(cls, extra: dict[str, Any]) -> dict[str, Any]:
+        try:
+            TrainConfig.model_validate(extra)  # the other fields at their defaults: each extra field checked
+        except ValidationError as exc:
+            raise ValueError("; ".join(f"{path}: {message}" for path, message in validation_problems(exc))) from None
+        return extra
 
 
 class ControllerChoice(_Settings):
@@ -147,22 +181,23 @@ class ControlSettings(_Settings):
 
     Attributes:
         task: ``push``.
-        episodes: episodes per controller and robot (instances ``seed``, ``seed + 1``, ...).
-        steps: actions per episode (the paper's push: 10).
+        episodes: episodes per controller and robot (instances ``seed``, ``seed + 1``, ...), at
+            most 10 000.
+        steps: actions per episode (the paper's push: 10), at most 100.
         controllers: the controllers compared.
-        planner: planner config (any planner kind and its fields).
-        action_low, action_high: bounds of one (dx, dy) action, metres.
+        planner: planner config (any installed planner kind and its fields).
+        action_low, action_high: bounds of one (dx, dy) action, metres (finite, low <= high).
         gifs: write a GIF per episode.
         robots: the targets controlled (default: every target).
     """
 
     task: str = "push"
-    episodes: int = Field(20, ge=1)
-    steps: int = Field(10, ge=1)
+    episodes: int = Field(20, ge=1, le=MAX_CONTROL_EPISODES)
+    steps: int = Field(10, ge=1, le=MAX_ACTIONS)
     controllers: list[ControllerChoice] = Field(default_factory=_default_controllers, min_length=1)
     planner: dict[str, Any] = Field(default_factory=_default_planner)
-    action_low: tuple[float, float] = (-0.03, -0.03)
-    action_high: tuple[float, float] = (0.03, 0.03)
+    action_low: tuple[Finite, Finite] = (-0.03, -0.03)
+    action_high: tuple[Finite, Finite] = (0.03, 0.03)
     gifs: bool = True
     robots: list[str] | None = None
 
@@ -172,6 +207,11 @@ class ControlSettings(_Settings):
         if task != "push":
             raise ValueError(f"zero-shot control runs the push task (2-D actions); got {task!r}")
         return task
+
+    @model_validator(mode="after")
+    def _bounds(self) -> "ControlSettings":
+        _check_bounds(self.action_low, self.action_high)
+        return self
 
 
 class PickPlaceSettings(_Settings):
@@ -204,15 +244,15 @@ class PickPlaceSettings(_Settings):
         gifs: write a GIF per episode.
     """
 
-    episodes: int = Field(300, ge=1)
-    length: int = Field(30, ge=7)
-    control_episodes: int = Field(10, ge=1)
+    episodes: int = Field(300, ge=1, le=MAX_EPISODES)
+    length: int = Field(30, ge=7, le=MAX_LENGTH)
+    control_episodes: int = Field(10, ge=1, le=MAX_CONTROL_EPISODES)
     views: list[int] = Field(default_factory=lambda: [1, 2], min_length=1)
     controllers: list[ControllerChoice] = Field(default_factory=_default_controllers, min_length=1)
-    ee_weight: float = Field(0.05, ge=0.0)
+    ee_weight: float = Field(0.05, ge=0.0, allow_inf_nan=False)
     planner: dict[str, Any] = Field(default_factory=_default_planner)
-    action_low: tuple[float, float, float, float, float] = (-0.03, -0.03, -0.03, -0.4, 0.0)
-    action_high: tuple[float, float, float, float, float] = (0.03, 0.03, 0.03, 0.4, 1.0)
+    action_low: tuple[Finite, Finite, Finite, Finite, Finite] = (-0.03, -0.03, -0.03, -0.4, 0.0)
+    action_high: tuple[Finite, Finite, Finite, Finite, Finite] = (0.03, 0.03, 0.03, 0.4, 1.0)
     binary_gripper: bool = True
     robots: list[str] | None = None
     gifs: bool = True
@@ -221,8 +261,13 @@ class PickPlaceSettings(_Settings):
     @classmethod
     def _one_or_two(cls, views: list[int]) -> list[int]:
         if not set(views) <= {1, 2}:
-            raise ValueError(f"views are 1 (main camera) or 2 (main + side camera), got {views}")
+            raise ValueError(f"views are 1 (main camera) or 2 (main + side camera), got {quote(views)}")
         return sorted(set(views))
+
+    @model_validator(mode="after")
+    def _bounds(self) -> "PickPlaceSettings":
+        _check_bounds(self.action_low, self.action_high)
+        return self
 
     @property
     def kinds(self) -> list[str]:
@@ -248,26 +293,29 @@ class FinetuneSettings(_Settings):
     """Few-shot transfer: fine-tune each source model on a few target-robot episodes.
 
     Attributes:
-        episodes: target-robot training episodes.
-        steps: fine-tuning steps (lr 1e-4, batch 10 as in the paper).
+        episodes: target-robot training episodes, at most 100 000.
+        steps: fine-tuning steps (lr 1e-4, batch 10 as in the paper), at most 10 000 000.
         robots: the targets fine-tuned on (default: every target).
     """
 
-    episodes: int = Field(200, ge=1)
-    steps: int = Field(1000, ge=1)
+    episodes: int = Field(200, ge=1, le=MAX_EPISODES)
+    steps: int = Field(1000, ge=1, le=MAX_STEPS)
     robots: list[str] | None = None
 
 
 class TransferConfig(_Settings):
     """The whole experiment.
 
+    Validation also checks the sections against the installed kinds: every robot, the planners and
+    the costs, so that a misspelt kind fails here rather than after hours of training.
+
     Attributes:
-        seed: seeds collection, training, planning and the task instances.
+        seed: seeds collection, training, planning and the task instances (0 to 2**32 - 1).
         source: robots whose data train the world models.
         targets: robots the models transfer to zero-shot (evaluation data and control only).
         models: world-model kinds trained on the source data.
         collect, train: data and training settings.
-        samples: best of K sampled futures in the prediction table.
+        samples: best of K sampled futures in the prediction table, at most 100.
         variants: extra evaluation columns with changed robots.
         mixes: multi-robot pretraining sets, e.g. ``[[so101, ur5]]``; each trains every model kind.
         finetune: few-shot fine-tuning on each target (None: skip).
@@ -275,13 +323,13 @@ class TransferConfig(_Settings):
         pick_place: zero-shot pick-and-place with its own 5-D world models (None: skip).
     """
 
-    seed: int = 0
+    seed: Seed = 0
     source: list[str] = Field(default_factory=lambda: ["so101"], min_length=1)
     targets: list[str] = Field(default_factory=lambda: ["franka"])
     models: list[str] = Field(default_factory=lambda: ["ra", "vf_state"], min_length=1)
     collect: CollectSettings = Field(default_factory=CollectSettings)
     train: TrainSettings = Field(default_factory=TrainSettings)
-    samples: int = Field(3, ge=1)
+    samples: int = Field(3, ge=1, le=MAX_SAMPLES)
     variants: list[VariantColumn] = Field(default_factory=list)
     mixes: list[list[str]] = Field(default_factory=list)
     finetune: FinetuneSettings | None = None
@@ -326,6 +374,47 @@ class TransferConfig(_Settings):
             if choice.pretraining or choice.finetuned:
                 raise ValueError(f"pick_place: controller {choice.label}: pick-and-place models are trained on the source robots only")
         return self
+
+    @model_validator(mode="after")
+    def _kinds_are_installed(self) -> "TransferConfig":
+        from rac_core.plugins import get_registry
+
+        problems = _kind_problems(self, get_registry())
+        if problems:
+            raise ValueError("; ".join(f"{path}: {message}" for path, message in problems))
+        return self
+
+
+def _kind_problems(config: TransferConfig, registry: Registry) -> list[tuple[str, str]]:
+    """``(field path, message)`` for every robot, variant, planner and cost of ``config`` that the
+    installed kinds cannot build."""
+    robots = {"source": config.source, "targets": config.targets, **{f"mixes.{i}": mix for i, mix in enumerate(config.mixes)}}
+    problems = []
+    for path, names in robots.items():
+        for name in dict.fromkeys(names):
+            problems += _kind_only(validate_component("robot", {"kind": name}, registry, prefix=path)[1])
+    for i, column in enumerate(config.variants):
+        found = validate_component("robot", {"kind": column.robot, "variant": column.variant}, registry, prefix=f"variants.{i}")[1]
+        problems += [(path.replace(f"variants.{i}.kind", f"variants.{i}.robot"), message) for path, message in found]
+    for name in ("control", "pick_place"):
+        section = getattr(config, name)
+        if section is None:
+            continue
+        problems += validate_component("planner", section.planner, registry, prefix=f"{name}.planner")[1]
+        for i, choice in enumerate(section.controllers):
+            problems += _kind_only(validate_component("cost", {"kind": choice.cost}, registry, prefix=f"{name}.controllers.{i}.cost")[1])
+    return problems
+
+
+def _kind_only(problems: list[tuple[str, str]]) -> list[tuple[str, str]]:
+    """Problems of a section given by its kind alone, named by the field that holds the kind."""
+    return [(path.removesuffix(".kind"), message) for path, message in problems]
+
+
+def _check_bounds(low: tuple[float, ...], high: tuple[float, ...]) -> None:
+    bad = [i for i, (lo, hi) in enumerate(zip(low, high)) if not lo <= hi]
+    if bad:
+        raise ValueError(f"action_low must not exceed action_high, but does on dimension(s) {bad}: {low} > {high}")
 
 
 class TransferResults(BaseModel):
@@ -581,7 +670,10 @@ def _collect_grasping(runner: StageRunner, config: TransferConfig, robot: str, c
     def collect_episodes(folder: Path) -> dict:
         from rac_core.data import collect
         from rac_core.robot.arm import registered_spec
-        from rac_core.sim.pick_place_data import PickPlaceEpisodes, PickPlacePolicyConfig
+        from rac_core.sim.pick_place_data import (
+            PickPlaceEpisodes,
+            PickPlacePolicyConfig,
+        )
         from rac_core.sim.scene import SceneConfig
 
         spec, _ = registered_spec(robot, None)

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Literal
+from typing import Annotated, Literal
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from pydantic import BaseModel, ConfigDict, Field, model_validator  # noqa: E402
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator  # noqa: E402
 
 from rac_core.camera import Camera  # noqa: E402
 from rac_core.config import CameraConfig  # noqa: E402
@@ -24,11 +24,17 @@ from rac_core.robot.mujoco_model import RobotHandles, RobotIds, attach_robot  # 
 from rac_core.robot.spec import RobotSpec  # noqa: E402
 from rac_core.robot.variants import RobotVariant  # noqa: E402
 from rac_core.sim.hand import refine_hand_collisions, set_grip  # noqa: E402
+from rac_core.validation import Finite, PositiveFinite, unique_names
 
 __all__ = ["ObjectConfig", "PlatformConfig", "SceneConfig", "Scene", "build_scene", "ROBOT_GROUP", "FRONT_VIEW", "SIDE_VIEW"]
 
 ROBOT_GROUP = 2  # MuJoCo geom group of robot geoms: hidden when rendering object-only goal images
 TABLE_THICKNESS = 0.04
+MAX_EXTENT = 2.0  # metres: no table, object or platform half-extent in a tabletop scene is larger
+
+Colour = Annotated[float, Field(ge=0.0, le=1.0)]  # one RGBA channel
+Extent = Annotated[float, Field(gt=0.0, le=MAX_EXTENT)]  # a half-extent or radius, metres
+RGBA = tuple[Colour, Colour, Colour, Colour]
 
 
 class ObjectConfig(BaseModel):
@@ -36,19 +42,19 @@ class ObjectConfig(BaseModel):
 
     Attributes:
         shape: ``box`` or ``cylinder``.
-        size: box half-extents (x, y, z), or cylinder (radius, half-height); metres.
-        rgba: colour.
-        mass: kilograms.
-        friction: sliding friction coefficient.
+        size: box half-extents (x, y, z), or cylinder (radius, half-height); metres, each in (0, 2].
+        rgba: colour, each channel in [0, 1].
+        mass: kilograms (finite, positive).
+        friction: sliding friction coefficient (finite, positive).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     shape: Literal["box", "cylinder"] = "box"
-    size: tuple[float, ...] = (0.02, 0.02, 0.02)
-    rgba: tuple[float, float, float, float] = (0.85, 0.2, 0.15, 1.0)
-    mass: float = Field(0.1, gt=0)
-    friction: float = Field(0.6, gt=0)
+    size: tuple[Extent, ...] = (0.02, 0.02, 0.02)
+    rgba: RGBA = (0.85, 0.2, 0.15, 1.0)
+    mass: PositiveFinite = 0.1
+    friction: PositiveFinite = 0.6
 
     @model_validator(mode="after")
     def _check_size(self) -> ObjectConfig:
@@ -71,16 +77,16 @@ class PlatformConfig(BaseModel):
     """A static elevated platform (the pick-and-place target).
 
     Attributes:
-        position: (x, y) centre on the table, metres.
-        size: half-extents (x, y, z), metres.
-        rgba: colour.
+        position: (x, y) centre on the table, metres (finite).
+        size: half-extents (x, y, z), metres, each in (0, 2].
+        rgba: colour, each channel in [0, 1].
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    position: tuple[float, float] = (0.05, 0.05)
-    size: tuple[float, float, float] = (0.03, 0.03, 0.02)
-    rgba: tuple[float, float, float, float] = (0.2, 0.35, 0.8, 1.0)
+    position: tuple[Finite, Finite] = (0.05, 0.05)
+    size: tuple[Extent, Extent, Extent] = (0.03, 0.03, 0.02)
+    rgba: RGBA = (0.2, 0.35, 0.8, 1.0)
 
 
 # The main view looks at the workspace from the front-right, facing the robot; the optional second
@@ -99,15 +105,17 @@ class SceneConfig(BaseModel):
     Attributes:
         objects: 1-3 free objects.
         platform: optional static platform (pick-and-place).
-        cameras: the static views (the first is the main view).
-        table_size: (x, y) half-extents of the table top, metres.
+        cameras: the static views (the first is the main view), names unique.
+        table_size: (x, y) half-extents of the table top, metres, each in (0, 2].
         timestep: physics step, seconds. At 8 ms the arm tracks its targets and holds a grasped
             block as well as at 4 ms, for half the cost.
         shadows: render shadows (off by default: ~35x faster rendering).
         supersample: antialiasing, samples per pixel along each axis (1: none); see
             :mod:`rac_core.sim.render`.
-        robot_friction: sliding friction coefficient of every robot geom (fingers included).
-        grip_force: newtons the gripper squeezes with at most (see :mod:`rac_core.sim.hand`).
+        robot_friction: sliding friction coefficient of every robot geom (fingers included);
+            finite, positive.
+        grip_force: newtons the gripper squeezes with at most (see :mod:`rac_core.sim.hand`);
+            finite, positive.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -115,12 +123,18 @@ class SceneConfig(BaseModel):
     objects: list[ObjectConfig] = Field(default_factory=lambda: [ObjectConfig()], min_length=1, max_length=3)
     platform: PlatformConfig | None = None
     cameras: list[CameraConfig] = Field(default_factory=_default_cameras, min_length=1)
-    table_size: tuple[float, float] = (0.5, 0.5)
+    table_size: tuple[Extent, Extent] = (0.5, 0.5)
     timestep: float = Field(0.008, gt=0, le=0.01)
     shadows: bool = False
     supersample: int = Field(2, ge=1, le=4)
-    robot_friction: float = Field(1.0, gt=0)
-    grip_force: float = Field(10.0, gt=0)
+    robot_friction: PositiveFinite = 1.0
+    grip_force: PositiveFinite = 10.0
+
+    @field_validator("cameras")
+    @classmethod
+    def _unique_cameras(cls, cameras: list[CameraConfig]) -> list[CameraConfig]:
+        unique_names(cameras)
+        return cameras
 
 
 @dataclass

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import torch
-from pydantic import Field, model_validator
+from pydantic import Field
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset
 from tqdm.auto import tqdm
@@ -39,11 +39,24 @@ from rac_core.training.checkpoints import (
     restore_rng,
     save_checkpoint,
 )
-from rac_core.training.data import Batch, EpochBatchSampler, SampleInfo, mix_datasets, to_batch
-from rac_core.training.distributed import Replica, gather_from_replicas, join, leave, mean_over_replicas
+from rac_core.training.data import (
+    Batch,
+    EpochBatchSampler,
+    SampleInfo,
+    mix_datasets,
+    to_batch,
+)
+from rac_core.training.distributed import (
+    Replica,
+    gather_from_replicas,
+    join,
+    leave,
+    mean_over_replicas,
+)
 from rac_core.training.losses import image_l1, world_l1
 from rac_core.training.schedule import teacher_mask, teacher_probability
 from rac_core.training.visuals import image_grid, mask_frames
+from rac_core.validation import Device, PositiveFinite, Seed
 from rac_core.world_models.svg import SVG, Kind, SVGOptions, SVGSpec, make_spec
 
 __all__ = ["TrainConfig", "TrainResult", "train", "finetune", "CHECKPOINT_NAME"]
@@ -51,6 +64,18 @@ __all__ = ["TrainConfig", "TrainResult", "train", "finetune", "CHECKPOINT_NAME"]
 CHECKPOINT_NAME = "checkpoint.pt"
 # Settings a resumed run may change without changing what it computes.
 _RUN_ONLY_FIELDS = frozenset({"steps", "log_every", "image_every", "checkpoint_every", "num_workers", "device"})
+# Bounds far above any real run, below sizes that would exhaust memory or overflow seeds.
+MAX_STEPS = 10_000_000
+MAX_BATCH_SIZE = 4096
+MAX_FUTURE = 100
+MAX_ACTION_DIM = 16
+MAX_WORKERS = 64
+
+
+def step_seed(seed: int, rank: int, step: int) -> int:
+    """The seed of one step's noise on one replica: distinct per (seed, rank, step), within torch's
+    generator range (below 2**64) for any seed."""
+    return ((seed * 1_000_003 + rank) * 1_000_000_007 + step) % 2**64
 
 
 class TrainConfig(SVGOptions):
@@ -58,18 +83,18 @@ class TrainConfig(SVGOptions):
 
     Attributes:
         kind: ``ra``, ``vf`` or ``vf_state``.
-        action_dim: A; must match the data.
-        n_future: predicted frames per subsequence; samples must hold 1 + n_future frames.
-        steps: total optimizer steps of the run (a resumed run continues up to this).
-        batch_size: samples per step and replica.
-        lr: Adam learning rate.
-        kl_weight: weight of KL(posterior || prior) against the L1 reconstruction.
+        action_dim: A; must match the data (at most 16).
+        n_future: predicted frames per subsequence; samples must hold 1 + n_future frames (at most 100).
+        steps: total optimizer steps of the run (a resumed run continues up to this), at most 10 000 000.
+        batch_size: samples per step and replica, at most 4096.
+        lr: Adam learning rate (finite, positive).
+        kl_weight: weight of KL(posterior || prior) against the L1 reconstruction (finite).
         schedule_k: scheduled-sampling constant k: ground truth is fed with probability
-            k / (k + exp(step / k)); smaller k reaches multi-step training sooner.
-        seed: seeds initialisation, batch order and noise.
-        device: ``cpu`` or ``cuda``.
-        num_workers: DataLoader worker processes.
-        dataset_weights: optional share of each dataset in the drawn batches.
+            k / (k + exp(step / k)); smaller k reaches multi-step training sooner (finite, positive).
+        seed: seeds initialisation, batch order and noise (0 to 2**32 - 1).
+        device: ``cpu`` or ``cuda`` (any torch device string).
+        num_workers: DataLoader worker processes, at most 64.
+        dataset_weights: optional share of each dataset in the drawn batches (finite, positive).
         init_from: checkpoint to start from (fine-tuning); its network shape is used.
         occluder_probability: share of training sequences whose robot masks get random static
             rectangles added (robot-aware kinds only; :mod:`rac_core.training.augment`), for
@@ -78,28 +103,22 @@ class TrainConfig(SVGOptions):
     """
 
     kind: Kind = "ra"
-    action_dim: int = Field(2, ge=1)
-    n_future: int = Field(5, ge=1)
-    steps: int = Field(150_000, ge=1)
-    batch_size: int = Field(16, ge=1)
-    lr: float = Field(3e-4, gt=0)
-    kl_weight: float = Field(1e-4, ge=0)
-    schedule_k: float = Field(4000.0, gt=0)
-    seed: int = 0
-    device: str = "cpu"
-    num_workers: int = Field(0, ge=0)
-    dataset_weights: tuple[float, ...] | None = None
+    action_dim: int = Field(2, ge=1, le=MAX_ACTION_DIM)
+    n_future: int = Field(5, ge=1, le=MAX_FUTURE)
+    steps: int = Field(150_000, ge=1, le=MAX_STEPS)
+    batch_size: int = Field(16, ge=1, le=MAX_BATCH_SIZE)
+    lr: PositiveFinite = 3e-4
+    kl_weight: float = Field(1e-4, ge=0, allow_inf_nan=False)
+    schedule_k: PositiveFinite = 4000.0
+    seed: Seed = 0
+    device: Device = "cpu"
+    num_workers: int = Field(0, ge=0, le=MAX_WORKERS)
+    dataset_weights: tuple[PositiveFinite, ...] | None = None
     init_from: Path | None = None
     occluder_probability: float = Field(0.0, ge=0.0, le=1.0)
     log_every: int = Field(50, ge=1)
     image_every: int = Field(1000, ge=1)
     checkpoint_every: int = Field(1000, ge=1)
-
-    @model_validator(mode="after")
-    def _check_weights(self) -> "TrainConfig":
-        if self.dataset_weights is not None and any(w <= 0 for w in self.dataset_weights):
-            raise ValueError(f"dataset_weights must be positive, got {list(self.dataset_weights)}")
-        return self
 
 
 @dataclass
@@ -326,7 +345,7 @@ class _Run:
         """One optimizer step; returns (loss, l1, kl), the predictions and the teacher probability."""
         config, replica = self.config, self.replica
         # Noise depends only on (seed, rank, step): resumed runs and replicas draw what they should.
-        generator = torch.Generator(replica.device).manual_seed((config.seed * 1_000_003 + replica.rank) * 1_000_000_007 + self.step)
+        generator = torch.Generator(replica.device).manual_seed(step_seed(config.seed, replica.rank, self.step))
         n, steps = batch.actions.shape[:2]
         probability = teacher_probability(self.step, config.schedule_k)
         teacher = teacher_mask(n, steps, probability, generator, replica.device)

@@ -14,7 +14,12 @@ from typer.testing import CliRunner
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from rac_core.config import ConfigError  # noqa: E402
-from rac_core.eval.cost_isolation import CostIsolationConfig, controller_config, load_study_config, run_cost_isolation  # noqa: E402
+from rac_core.eval.cost_isolation import (  # noqa: E402
+    CostIsolationConfig,
+    controller_config,
+    load_study_config,
+    run_cost_isolation,
+)
 
 TINY = dict(
     episodes=2,
@@ -138,7 +143,7 @@ def test_bad_values_give_clear_errors(tmp_path) -> None:
     assert not (tmp_path / "bad").exists()  # nothing ran
     path = tmp_path / "study.yaml"
     path.write_text("episodes: many\n")
-    with pytest.raises(ValidationError, match="episodes"):
+    with pytest.raises(ConfigError, match=r"(?s)study.yaml.*episodes"):  # a file's errors name the file
         load_study_config(path)
     with pytest.raises(FileNotFoundError):
         load_study_config(tmp_path / "missing.yaml")
@@ -162,3 +167,55 @@ def test_shipped_study_configs_build_valid_controllers(name: str) -> None:
     for cost in config.costs:
         controller = load_config(controller_config(config, cost))
         assert len(controller.cameras) == len(config.cameras) and controller.action.dim == 5
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        ({"success_threshold": float("inf")}, "success_threshold"),
+        ({"success_threshold": float("nan")}, "success_threshold"),
+        ({"goal_distance": 1e9}, "goal_distance"),
+        ({"goal_distance": float("inf")}, "goal_distance"),
+        ({"action_bound": float("nan")}, "action_bound"),
+        ({"lift_bound": float("inf")}, "lift_bound"),
+        ({"success_threshold": 0.06, "goal_distance": 0.06}, r"success_threshold \(0.06 m\) must be below goal_distance \(0.06 m\)"),
+        ({"seed": 2**70}, "seed"),
+        ({"device": "banana"}, "unknown torch device 'banana'"),
+        ({"episodes": 10**9}, "episodes"),
+        ({"cameras": [{"name": "front"}, {"name": "front", "eye": [0.0, 0.7, 0.5]}]}, "camera names must be unique"),
+    ],
+)
+def test_values_that_would_mislead_or_fail_later_are_refused(fields: dict, message: str) -> None:
+    with pytest.raises(ValidationError, match=message):
+        CostIsolationConfig(**fields)
+
+
+def test_an_empty_study_file_is_refused_and_braces_mean_the_defaults(tmp_path) -> None:
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("# to do\n")
+    with pytest.raises(ConfigError, match=r"(?s)empty.yaml.*empty; write the fields you want, or \{\} for the defaults"):
+        load_study_config(empty)
+    braces = tmp_path / "defaults.yaml"
+    braces.write_text("{}\n")
+    assert load_study_config(braces) == CostIsolationConfig()
+
+
+def test_controller_problems_name_the_study_file_and_its_fields(tmp_path) -> None:
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump({"planner": {"kind": "cem", "samples": 0}, "costs": {"ra": {"kind": "ra", "ee_weight": -1.0}, "pixel": {"kind": "pixel"}}}))
+    with pytest.raises(ConfigError) as exc:
+        load_study_config(path)
+    assert exc.value.source == str(path) and "<dict>" not in str(exc.value)
+    paths = [p for p, _ in exc.value.problems]
+    assert "costs.ra.ee_weight" in paths
+    assert paths.count("planner.samples") == 1  # shared by both controllers, reported once
+    path.write_text(yaml.safe_dump({"robot": "no_such_robot"}))
+    with pytest.raises(ConfigError, match=r"robot: unknown robot kind 'no_such_robot'"):
+        load_study_config(path)
+
+
+def test_hostile_study_files_are_refused_naming_the_file() -> None:
+    bomb = Path(__file__).parents[1] / "fixtures" / "hostile" / "alias_bomb.yaml"
+    with pytest.raises(ConfigError, match="alias_bomb.yaml") as exc:
+        load_study_config(bomb)
+    assert "values" in str(exc.value) and len(str(exc.value)) < 500

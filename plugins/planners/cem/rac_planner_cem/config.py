@@ -6,17 +6,24 @@ from pydantic import Field, model_validator
 
 from rac_core.registry import ComponentConfig
 
-__all__ = ["CemConfig"]
+__all__ = ["CemConfig", "MAX_SAMPLES", "MAX_HORIZON", "MAX_ITERATIONS"]
+
+# Far above any real use (the paper: 300 samples, horizon 5, 10 iterations), below populations of
+# samples x horizon x images that would exhaust memory.
+MAX_SAMPLES = 100_000
+MAX_HORIZON = 100
+MAX_ITERATIONS = 1000
 
 
 class CemConfig(ComponentConfig):
     """Cross-entropy method settings. The defaults are the paper's CEM (300 x 10, top 10, horizon 5).
 
     Attributes:
-        horizon: T, length of the planned action sequence.
-        samples: candidate sequences drawn per iteration (before any population decay).
+        horizon: T, length of the planned action sequence, at most 100.
+        samples: candidate sequences drawn per iteration (before any population decay), at most
+            100 000.
         elites: best candidates the Gaussian is refitted to each iteration.
-        iterations: refits per planning step.
+        iterations: refits per planning step, at most 1000.
         init_std: initial standard deviation as a fraction of each dimension's bound range.
         warm_start: start each step from the previous final mean shifted by one step (its last step
             repeated); ``reset()`` clears it.
@@ -31,10 +38,10 @@ class CemConfig(ComponentConfig):
     """
 
     kind: str = "cem"
-    horizon: int = Field(5, ge=1)
-    samples: int = Field(300, ge=1)
+    horizon: int = Field(5, ge=1, le=MAX_HORIZON)
+    samples: int = Field(300, ge=1, le=MAX_SAMPLES)
     elites: int = Field(10, ge=1)
-    iterations: int = Field(10, ge=1)
+    iterations: int = Field(10, ge=1, le=MAX_ITERATIONS)
     init_std: float = Field(0.5, gt=0.0, le=1.0)
     warm_start: bool = True
     beta: float = Field(0.0, ge=0.0, le=6.0)

@@ -1,10 +1,10 @@
 import pytest
 import torch
 from pydantic import ValidationError
+from rac_planner_cem import CemConfig, CemPlanner, coloured_noise, colouring_filter
 
 from rac_core.protocols import ActionBounds
 from rac_core.testing.planners import PlannerContract, RecordingObjective, quadratic
-from rac_planner_cem import CemConfig, CemPlanner, coloured_noise, colouring_filter
 
 BOUNDS = ActionBounds(torch.tensor([-0.05, -0.05]), torch.tensor([0.05, 0.05]))
 
@@ -191,6 +191,10 @@ def test_nan_costs_rank_last():
         ({"population_decay": 1.5}, "population_decay"),
         ({"beta": -1.0}, "beta"),
         ({"min_samples": 5}, r"min_samples \(5\) must lie between elites \(10\) and samples \(300\)"),
+        ({"samples": 100_001}, "samples"),  # would allocate samples x horizon x images
+        ({"horizon": 101}, "horizon"),
+        ({"iterations": 1001}, "iterations"),
+        ({"init_std": float("nan")}, "init_std"),
     ],
 )
 def test_config_rejects_nonsense(fields, message):

@@ -1,10 +1,10 @@
 import pytest
 import torch
 from pydantic import ValidationError
+from rac_planner_mppi import MppiConfig, MppiPlanner
 
 from rac_core.protocols import ActionBounds
 from rac_core.testing.planners import PlannerContract, RecordingObjective, quadratic
-from rac_planner_mppi import MppiConfig, MppiPlanner
 
 BOUNDS = ActionBounds(torch.tensor([-0.05, -0.05]), torch.tensor([0.05, 0.05]))
 TARGET = torch.tensor([0.02, -0.03])
@@ -122,6 +122,12 @@ def test_non_finite_costs_get_no_weight():
         ({"sigma": [0.1, -0.1]}, "sigma"),
         ({"sigma": []}, "sigma"),
         ({"smoothing": 0}, "smoothing"),
+        ({"samples": 100_001}, "samples"),  # would allocate samples x horizon x images
+        ({"horizon": 101}, "horizon"),
+        ({"iterations": 1001}, "iterations"),
+        ({"temperature": float("inf")}, "temperature"),
+        ({"temperature": float("nan")}, "temperature"),
+        ({"sigma": [0.1, float("nan")]}, "sigma"),
     ],
 )
 def test_config_rejects_nonsense(fields, message):

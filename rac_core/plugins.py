@@ -4,16 +4,29 @@ Environment variables:
     RAC_DISABLE_PLUGINS: comma-separated plugin names never to load (``builtins`` included).
     RAC_PLUGINS: comma-separated plugin names to load exclusively (debugging); built-ins still load
         unless disabled.
+    A name in either that no installed plugin has is reported with a :class:`PluginSelectionWarning`
+    (and kept in :attr:`PluginHost.notices`).
 
 A plugin that fails to import, fails pluggy's signature validation, or raises while registering is
 recorded with its error and skipped; everything it had registered is withdrawn, others keep working.
+That holds for any exception, ``SystemExit`` and other ``BaseException`` subclasses included; only a
+``KeyboardInterrupt`` from a real Ctrl-C (SIGINT) goes through.
+
+A kind name that two plugins register (built-ins included) is used from neither: the kind is
+conflicted, configs naming it fail with a message naming both plugins and their distributions, both
+plugins show ``conflicted`` in ``rac plugins``, and their other kinds stay usable.
 """
 
 from __future__ import annotations
 
+import difflib
 import os
+import signal
 import threading
 import traceback
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from importlib import metadata
 from typing import Any, Callable, Literal
@@ -21,9 +34,25 @@ from typing import Any, Callable, Literal
 import pluggy
 
 from rac_core import builtins, hookspecs
-from rac_core.registry import BuildContext, Component, ComponentConfig, Registration, Registry
+from rac_core.registry import (
+    BuildContext,
+    Component,
+    ComponentConfig,
+    KindConflict,
+    Registration,
+    Registry,
+    RegistryError,
+)
 
-__all__ = ["ENTRY_POINT_GROUP", "PluginInfo", "PluginHost", "get_host", "get_registry", "reset"]
+__all__ = [
+    "ENTRY_POINT_GROUP",
+    "PluginInfo",
+    "PluginHost",
+    "PluginSelectionWarning",
+    "get_host",
+    "get_registry",
+    "reset",
+]
 
 ENTRY_POINT_GROUP = "rac"
 BUILTINS = "builtins"
@@ -35,7 +64,11 @@ _HOOKS: dict[Component, str] = {
     "planner": "rac_register_planners",
 }
 
-Status = Literal["loaded", "failed", "disabled"]
+Status = Literal["loaded", "failed", "disabled", "conflicted"]
+
+
+class PluginSelectionWarning(UserWarning):
+    """``RAC_PLUGINS`` or ``RAC_DISABLE_PLUGINS`` names a plugin that is not installed (likely a typo)."""
 
 
 @dataclass
@@ -46,10 +79,13 @@ class PluginInfo:
         name: entry point name (or ``builtins``).
         distribution: the pip distribution that provides it.
         version: that distribution's version.
-        status: ``loaded``, ``failed`` or ``disabled``.
-        error: one-line error for a failed plugin.
+        status: ``loaded``; ``failed`` (import or registration raised: nothing of it is used);
+            ``disabled``; or ``conflicted`` (loaded, but another plugin registers some of the same
+            kinds, so those are used from neither; its other kinds work).
+        error: one line for a failed or conflicted plugin.
         details: full traceback for a failed plugin.
-        kinds: (component, kind name) pairs it registered.
+        kinds: (component, kind name) pairs it registered that are usable.
+        conflicts: (component, kind name) pairs it registered that another plugin registers too.
     """
 
     name: str
@@ -59,6 +95,7 @@ class PluginInfo:
     error: str | None = None
     details: str | None = None
     kinds: list[tuple[Component, str]] = field(default_factory=list)
+    conflicts: list[tuple[Component, str]] = field(default_factory=list)
 
 
 def _names_from_env(var: str) -> set[str] | None:
@@ -74,66 +111,133 @@ class PluginHost:
     Args:
         only: load only these entry point names (None: all). Built-ins load regardless.
         disabled: never load these names.
+
+    Attributes:
+        registry: the kinds of every loaded plugin.
+        plugins: one :class:`PluginInfo` per plugin found, in load order.
+        notices: problems with the plugin selection (unknown names in ``only`` / ``disabled``).
     """
 
     def __init__(self, only: set[str] | None = None, disabled: set[str] | None = None) -> None:
         self.only = only
         self.disabled = disabled or set()
-        self.registry = Registry()
-        self.plugins: list[PluginInfo] = []
-        self._pm = pluggy.PluginManager(hookspecs.PROJECT)
-        self._pm.add_hookspecs(hookspecs)
+        self._selection_labels = ("only", "disabled")
         self._loaded = False
         self._lock = threading.Lock()
+        self._clear()
 
     @classmethod
     def from_env(cls) -> "PluginHost":
-        return cls(only=_names_from_env("RAC_PLUGINS"), disabled=_names_from_env("RAC_DISABLE_PLUGINS") or set())
+        host = cls(only=_names_from_env("RAC_PLUGINS"), disabled=_names_from_env("RAC_DISABLE_PLUGINS") or set())
+        host._selection_labels = ("RAC_PLUGINS", "RAC_DISABLE_PLUGINS")
+        return host
+
+    def _clear(self) -> None:
+        self.registry = Registry()
+        self.plugins: list[PluginInfo] = []
+        self.notices: list[str] = []
+        self._pm = pluggy.PluginManager(hookspecs.PROJECT)
+        self._pm.add_hookspecs(hookspecs)
 
     def load(self) -> "PluginHost":
-        """Load built-ins and entry points; idempotent and thread-safe."""
+        """Load built-ins and entry points; idempotent and thread-safe.
+
+        A Ctrl-C while loading propagates and leaves the host empty, so a later call starts afresh.
+        """
         with self._lock:
             if self._loaded:
                 return self
-            core_version = _version_of("rac-core")
-            self._add(BUILTINS, "rac-core", core_version, lambda: builtins)
-            for ep in _entry_points():
-                dist = ep.dist.name if ep.dist else "?"
-                version = ep.dist.version if ep.dist else "?"
-                self._add(ep.name, dist, version, ep.load)
+            try:
+                with _watch_sigint() as sigint:
+                    self._load_all(sigint)
+            except BaseException:
+                self._clear()
+                raise
             self._loaded = True
             return self
 
-    def _add(self, name: str, dist: str, version: str, load: Callable[[], Any]) -> None:
+    def _load_all(self, sigint: "_Sigint") -> None:
+        entry_points = _entry_points()
+        self._check_selection({BUILTINS} | {ep.name for ep in entry_points})
+        self._add(BUILTINS, "rac-core", _version_of("rac-core"), lambda: builtins, sigint)
+        for ep in entry_points:
+            dist = ep.dist.name if ep.dist else "?"
+            version = ep.dist.version if ep.dist else "?"
+            self._add(ep.name, dist, version, ep.load, sigint)
+        self._mark_conflicts()
+
+    def _check_selection(self, installed: set[str]) -> None:
+        """Warn about names in ``only`` / ``disabled`` that match no installed plugin."""
+        for label, names in zip(self._selection_labels, (self.only, self.disabled)):
+            unknown = sorted((names or set()) - installed)
+            if not unknown:
+                continue
+            hints = [_with_suggestion(n, installed) for n in unknown]
+            subject = "a plugin that is" if len(unknown) == 1 else "plugins that are"
+            message = f"{label} names {subject} not installed: {', '.join(hints)}; installed plugins: {', '.join(sorted(installed))}"
+            self.notices.append(message)
+            warnings.warn(message, PluginSelectionWarning, stacklevel=4)
+
+    def _selected(self, name: str) -> bool:
+        if name in self.disabled:
+            return False
+        return name == BUILTINS or self.only is None or name in self.only
+
+    def _add(self, name: str, dist: str, version: str, load: Callable[[], Any], sigint: "_Sigint") -> None:
         info = PluginInfo(name=name, distribution=dist, version=version)
         self.plugins.append(info)
-        if name in self.disabled or (name != BUILTINS and self.only is not None and name not in self.only):
+        if not self._selected(name):
             info.status = "disabled"
             return
-        if any(p.name == name and p.status == "loaded" for p in self.plugins[:-1]):
+        if any(p.name == name and p.status in ("loaded", "conflicted") for p in self.plugins[:-1]):
             self._fail(info, ValueError(f"another plugin named {name!r} is already loaded"))
             return
         try:
-            module = load()
-            self._pm.register(module, name=name)
-        except Exception as exc:  # a broken plugin must never stop rac from starting
+            staged = self._register(name, dist, load)
+        except BaseException as exc:  # a broken plugin must never stop rac, even by sys.exit()
+            if isinstance(exc, KeyboardInterrupt) and sigint.received:
+                raise  # the user pressed Ctrl-C: stop
+            if self._pm.get_plugin(name) is not None:
+                self._pm.unregister(name=name)
             self._fail(info, exc)
             return
-        staged: list[Registration[Any]] = []
-        try:
-            for component, hook_name in _HOOKS.items():
-                for impl in getattr(self._pm.hook, hook_name).get_hookimpls():
-                    if impl.plugin_name == name:
-                        impl.function(register=_make_register(component, name, staged))
-            for registration in staged:
-                self.registry.add(registration)
-        except Exception as exc:
-            for registration in staged:  # withdraw whatever this plugin got in before failing
-                self.registry.discard(registration)
-            self._pm.unregister(name=name)
-            self._fail(info, exc)
-            return
+        for registration in staged:  # validated already: claiming cannot fail
+            self.registry.claim(registration)
         info.kinds = [(r.component, r.name) for r in staged]
+
+    def _register(self, name: str, dist: str, load: Callable[[], Any]) -> list[Registration[Any]]:
+        """Import the plugin, call its hooks and validate what it registers; nothing reaches the registry yet."""
+        module = load()
+        self._pm.register(module, name=name)
+        staged: list[Registration[Any]] = []
+        for component, hook_name in _HOOKS.items():
+            for impl in getattr(self._pm.hook, hook_name).get_hookimpls():
+                if impl.plugin_name == name:
+                    impl.function(register=_make_register(component, name, dist, staged))
+        seen: set[tuple[Component, str]] = set()
+        for registration in staged:
+            self.registry.validate(registration)
+            key = (registration.component, registration.name)
+            if key in seen:
+                raise RegistryError(
+                    f"{registration.component} kind {registration.name!r} is registered twice by {registration.source}"
+                )
+            seen.add(key)
+        return staged
+
+    def _mark_conflicts(self) -> None:
+        """Move conflicted kinds out of each plugin's ``kinds`` and say who they clash with."""
+        by_name = {p.name: p for p in self.plugins if p.status == "loaded"}
+        clashes: dict[str, list[KindConflict]] = {}
+        for conflict in self.registry.conflicts():
+            for plugin in conflict.plugins:
+                clashes.setdefault(plugin, []).append(conflict)
+        for plugin, conflicts in clashes.items():
+            info = by_name[plugin]
+            info.status = "conflicted"
+            info.conflicts = [(c.component, c.name) for c in conflicts]
+            info.kinds = [k for k in info.kinds if k not in info.conflicts]
+            info.error = _conflict_summary(info, conflicts)
 
     @staticmethod
     def _fail(info: PluginInfo, exc: BaseException) -> None:
@@ -144,12 +248,32 @@ class PluginHost:
     def failed(self) -> list[PluginInfo]:
         return [p for p in self.plugins if p.status == "failed"]
 
+    def conflicted(self) -> list[PluginInfo]:
+        """Plugins some of whose kinds clash with another plugin's."""
+        return [p for p in self.plugins if p.status == "conflicted"]
+
     def owner(self, component: Component, name: str) -> PluginInfo | None:
-        """The plugin that registered a kind."""
+        """The plugin that registered a usable kind."""
         return next((p for p in self.plugins if (component, name) in p.kinds), None)
 
 
-def _make_register(component: Component, plugin: str, staged: list[Registration[Any]]):
+def _with_suggestion(name: str, installed: set[str]) -> str:
+    """``'frnaka' (did you mean 'franka'?)``, or just ``'frnaka'`` when nothing installed is close."""
+    close = difflib.get_close_matches(name, installed, 1)
+    return f"{name!r} (did you mean {close[0]!r}?)" if close else repr(name)
+
+
+def _conflict_summary(info: PluginInfo, conflicts: list[KindConflict]) -> str:
+    """One line for ``rac plugins``: which kinds clash with whom, and what still works."""
+    parts = []
+    for conflict in conflicts:
+        others = ", ".join(r.source for r in conflict.registrations if r.plugin != info.name)
+        parts.append(f"{conflict.component.replace('_', ' ')} kind {conflict.name!r} is also registered by {others}")
+    usable = f"; its other kinds work: {', '.join(f'{c} {n}' for c, n in info.kinds)}" if info.kinds else ""
+    return f"{'; '.join(parts)}: used from neither; {conflicts[0].resolution()}{usable}"
+
+
+def _make_register(component: Component, plugin: str, dist: str, staged: list[Registration[Any]]):
     def register(
         name: str,
         config: type[ComponentConfig],
@@ -157,9 +281,36 @@ def _make_register(component: Component, plugin: str, staged: list[Registration[
         *,
         description: str = "",
     ) -> None:
-        staged.append(Registration(component, name, config, factory, description, plugin))
+        staged.append(Registration(component, name, config, factory, description, plugin, dist))
 
     return register
+
+
+@dataclass
+class _Sigint:
+    received: bool = False
+
+
+@contextmanager
+def _watch_sigint() -> Iterator[_Sigint]:
+    """Record whether SIGINT arrives, to tell a real Ctrl-C from a plugin raising KeyboardInterrupt itself."""
+    flag = _Sigint()
+    previous = signal.getsignal(signal.SIGINT) if threading.current_thread() is threading.main_thread() else None
+    if not callable(previous):
+        # Off the main thread no signal handler runs, and with SIG_IGN / SIG_DFL Ctrl-C raises
+        # nothing: any KeyboardInterrupt seen while loading is then a plugin's own.
+        yield flag
+        return
+
+    def note_and_forward(signum: int, frame: Any) -> None:
+        flag.received = True
+        previous(signum, frame)
+
+    signal.signal(signal.SIGINT, note_and_forward)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _entry_points() -> list[metadata.EntryPoint]:

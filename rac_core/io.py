@@ -1,8 +1,9 @@
-"""Atomic file writes (a reader sees the old file or the new one, never half of one), YAML settings files and GIF encoding."""
+"""Atomic file writes (a reader sees the old file or the new one, never half of one) and GIF encoding."""
 
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -11,16 +12,25 @@ from typing import TYPE_CHECKING, Iterator
 if TYPE_CHECKING:
     import numpy as np
 
-__all__ = ["atomic_path", "atomic_write_text", "atomic_write_bytes", "encode_gif", "read_yaml_mapping"]
+__all__ = ["atomic_path", "atomic_write_text", "atomic_write_bytes", "encode_gif"]
 
 
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; on success it replaces ``path``, on error it is removed."""
+    """Yield a temporary path beside ``path``; on success it replaces ``path``, on error it is removed.
+
+    The file ends up with the permissions a plain ``open(path, "w")`` gives: those of the file it
+    replaces, else ``0o666`` less the process umask (``mkstemp`` alone would make it private, 0600).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    try:
+        os.fchmod(fd, _open_mode(path))
+    except OSError:
+        pass  # a file system without Unix permissions (FAT, some network mounts): keep its default
+    finally:
+        os.close(fd)
     try:
         yield Path(tmp)
         os.replace(tmp, path)
@@ -41,22 +51,44 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def read_yaml_mapping(path: str | Path, what: str) -> dict:
-    """The top-level mapping of a YAML file (empty file: ``{}``).
+def _open_mode(path: Path) -> int:
+    """Permission bits ``open(path, "w")`` would leave: the existing file's, else 0o666 less the umask."""
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode) & 0o777
+    except OSError:
+        return 0o666 & ~_current_umask()
 
-    Raises:
-        FileNotFoundError: no such file (named with ``what``, e.g. "experiment config").
-        ValueError: the file holds something other than a mapping.
-    """
-    import yaml
 
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{what} not found: {path}")
-    data = yaml.safe_load(path.read_text()) or {}
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: a {what} is a mapping of fields, got {type(data).__name__}")
-    return data
+def _umask_from_proc() -> int | None:
+    """The umask from ``/proc/self/status`` (Linux 4.7+), or None where that is unavailable."""
+    try:
+        with open("/proc/self/status", "rb") as f:
+            for line in f:
+                if line.startswith(b"Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _umask_by_setting() -> int:
+    # os.umask can only be read by setting it, process-wide. Setting 0o077 for that instant means a
+    # file another thread creates meanwhile comes out more private, never more open.
+    mask = os.umask(0o077)
+    os.umask(mask)
+    return mask
+
+
+_UMASK_AT_IMPORT = _umask_from_proc()
+if _UMASK_AT_IMPORT is None:  # no /proc (e.g. macOS): read it once now, while importing, not later among threads
+    _UMASK_AT_IMPORT = _umask_by_setting()
+
+
+def _current_umask() -> int:
+    """The process umask, read without changing it where the OS allows (else as it was at import)."""
+    mask = _umask_from_proc()
+    return _UMASK_AT_IMPORT if mask is None else mask
+
 
 
 def encode_gif(frames: np.ndarray, fps: float) -> bytes:

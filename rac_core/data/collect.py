@@ -8,16 +8,23 @@ Global episode ``i`` of a collection has seed :func:`episode_seed` ``(seed, i)``
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import pickle
 import queue
+import re
+import signal
+import sys
+import tempfile
 import time
 import traceback
 import warnings
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, replace
+from contextlib import ExitStack
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from rich.console import Console
@@ -32,14 +39,34 @@ from rich.progress import (
 
 from rac_core.data.schema import Episode
 from rac_core.data.shards import SHARD_SUFFIX, ShardError, ShardWriter, read_shard_info
+from rac_core.locks import folder_lock
 
-__all__ = ["CollectError", "CollectResult", "collect", "episode_seed", "shard_name"]
+__all__ = [
+    "LOCK_NAME",
+    "CollectError",
+    "CollectResult",
+    "CollectionInterrupted",
+    "WorkerTraceback",
+    "collect",
+    "episode_seed",
+    "shard_name",
+]
 
 MakeEpisode = Callable[[int], Episode]
 
+LOCK_NAME = ".rac-collect.lock"
+"""Lock file a running collection holds in its folder (see :func:`rac_core.locks.folder_lock`)."""
+
+_STOP_GRACE_S = 3.0  # after Ctrl-C: how long workers get to stop between episodes before they are killed
+_ERRNO_IN_MESSAGE = re.compile(r"\berrno = (\d+)")  # HDF5 puts the OS error in its message, often raised as RuntimeError
+
 
 class CollectError(RuntimeError):
-    """Collection stopped: an episode raised (``episode`` and ``seed`` say which) or a worker process died.
+    """Collection stopped: an episode raised (``episode`` and ``seed`` say which), writing a shard failed
+    (the message names the shard, the folder and the OS error, e.g. a full disk) or a worker process died.
+
+    ``__cause__`` holds what went wrong in the worker (for a write error the ``OSError``, whose own
+    cause is the worker's traceback as a :class:`WorkerTraceback`).
 
     Attributes:
         shard: the shard being written.
@@ -51,6 +78,31 @@ class CollectError(RuntimeError):
     def __init__(self, message: str, shard: Path, episode: int | None, seed: int | None, details: str) -> None:
         super().__init__(message)
         self.shard, self.episode, self.seed, self.details = shard, episode, seed, details
+
+
+class CollectionInterrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) stopped :func:`collect`: queued shards were cancelled and the shards being
+    written discarded, so every shard on disk is complete; rerunning the same call resumes.
+
+    ``str(error)`` is ``"N of M shards finished in DIR; rerun the same command to resume"`` (the
+    ``rac`` command prints it after ``interrupted:``).
+
+    Attributes:
+        out_dir: the collection folder.
+        finished: shards of this machine's share that are complete on disk (earlier runs' included).
+        total: shards in this machine's share.
+    """
+
+    def __init__(self, out_dir: Path, finished: int, total: int) -> None:
+        super().__init__(f"{finished} of {total} shards finished in {out_dir}; rerun the same command to resume")
+        self.out_dir, self.finished, self.total = out_dir, finished, total
+
+
+class WorkerTraceback(Exception):
+    """A worker process's traceback, as text: the exception itself does not cross the process boundary."""
+
+    def __str__(self) -> str:
+        return "\n" + str(self.args[0]).rstrip()
 
 
 @dataclass(frozen=True)
@@ -102,6 +154,8 @@ class _Outcome:
     seed: int | None = None
     error: str | None = None
     details: str = ""
+    errno: int | None = None  # set when writing the shard failed with this OS error
+    stopped: bool = False  # the worker left the shard unfinished because the run is being interrupted
 
 
 def collect(
@@ -119,6 +173,8 @@ def collect(
     Each worker process writes whole shards (atomically, see :class:`ShardWriter`). Rerunning the same call
     skips finished shards, deletes temporary files of this machine's unfinished shards and writes the rest.
     ``shard=(i, n)`` takes shards i, i + n, i + 2n, ...: n machines sharing one folder each run their own i.
+    While it runs the call holds a lock in ``out_dir`` (:data:`LOCK_NAME`), so a second collection into the
+    same folder (or the same share ``i/n`` of it) fails at once instead of deleting this one's files.
 
     Args:
         make_episode: builds the episode for a seed. It travels to the worker processes, so it must be
@@ -134,9 +190,12 @@ def collect(
         progress: show a progress bar (episodes, episodes/s, frames/s) on stderr.
 
     Raises:
-        CollectError: an episode failed (naming its index, seed and shard) or a worker died; finished
-            shards are kept, so fix the cause and rerun.
-        ValueError: invalid arguments, or a shard in ``out_dir`` that belongs to another collection.
+        CollectError: an episode failed (naming its index, seed and shard), writing a shard failed (naming
+            the shard and the OS error) or a worker died; finished shards are kept, so fix the cause and rerun.
+        CollectionInterrupted: Ctrl-C (a ``KeyboardInterrupt``); finished shards are kept, rerun to resume.
+        FolderLockedError: another collection is running into ``out_dir`` (naming its pid and host).
+        ValueError: invalid arguments; ``out_dir`` is a file, cannot be created or is not writable; or a
+            shard in ``out_dir`` belongs to another collection.
     """
     start_time = time.monotonic()
     index, count = shard
@@ -152,25 +211,16 @@ def collect(
             f"functools.partial of picklable objects): {type(exc).__name__}: {exc}"
         ) from None
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    _prepare_out_dir(out_dir)
+    owned = [out_dir / shard_name(k) for k in range(index, -(-episodes // episodes_per_shard), count)]
 
-    jobs: list[_Job] = []
-    skipped: list[Path] = []
-    removed: list[Path] = []
-    for k in range(index, -(-episodes // episodes_per_shard), count):
-        path = out_dir / shard_name(k)
-        for tmp in sorted(out_dir.glob(f".{path.name}.*.tmp")):  # only this machine's shards: others may be writing
-            tmp.unlink(missing_ok=True)
-            removed.append(tmp)
-        numbers = tuple(range(k * episodes_per_shard, min((k + 1) * episodes_per_shard, episodes)))
-        seeds = tuple(episode_seed(seed, i) for i in numbers)
-        if _finished(path, seeds):
-            skipped.append(path)
-        else:
-            jobs.append(_Job(path, numbers, seeds, make_episode, seed))
-
-    total = sum(len(j.episodes) for j in jobs)
-    written, frames = _run(jobs, workers, progress, total)
+    with _collection_lock(out_dir, shard):
+        try:
+            jobs, skipped, removed = _plan(owned, episodes, episodes_per_shard, make_episode, seed)
+            total = sum(len(j.episodes) for j in jobs)
+            written, frames = _run(jobs, workers, progress, total)
+        except KeyboardInterrupt:
+            raise CollectionInterrupted(out_dir, sum(p.exists() for p in owned), len(owned)) from None
     return CollectResult(
         out_dir=out_dir,
         written=tuple(written),
@@ -182,6 +232,71 @@ def collect(
     )
 
 
+def _prepare_out_dir(out_dir: Path) -> None:
+    """Create ``out_dir`` and check it takes files, before any worker starts; ValueError naming why not."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"output folder {out_dir} is an existing file, not a folder")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        blocker = next((p for p in out_dir.parents if p.exists() and not p.is_dir()), None)
+        reason = f"{blocker} is a file" if blocker is not None else exc.strerror or str(exc)
+        raise ValueError(f"cannot create output folder {out_dir}: {reason}") from exc
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".rac-write-check-", dir=out_dir)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ValueError(f"output folder {out_dir} is not writable: {exc.strerror or exc}") from exc
+
+
+def _collection_lock(out_dir: Path, shard: tuple[int, int]) -> ExitStack:
+    """Locks for a run over ``shard`` of ``out_dir``: whole folder, or a shared folder lock plus its share's own.
+
+    Machines splitting one collection (``i/n``) work in the same folder at once, so each takes the folder
+    lock shared and its share exclusively; a run over all shards takes the folder lock exclusively.
+    """
+    index, count = shard
+    what = "collection" if count == 1 else f"collection of shards {index}/{count}"
+    stack = ExitStack()
+    try:
+        stack.enter_context(folder_lock(out_dir, what, name=LOCK_NAME, shared=count > 1))
+        if count > 1:
+            stack.enter_context(folder_lock(out_dir, what, name=f".rac-collect-{index}-of-{count}.lock"))
+    except BaseException:
+        stack.close()
+        raise
+    return stack
+
+
+def _plan(
+    owned: list[Path], episodes: int, episodes_per_shard: int, make_episode: MakeEpisode, seed: int
+) -> tuple[list[_Job], list[Path], list[Path]]:
+    """Jobs for this machine's unfinished shards, its finished shards, and the stale temporary files removed."""
+    jobs: list[_Job] = []
+    skipped: list[Path] = []
+    removed: list[Path] = []
+    for path in owned:
+        k = int(path.stem.split("-")[1])
+        removed.extend(_remove_temporaries(path))  # only this machine's shards: others may be writing
+        numbers = tuple(range(k * episodes_per_shard, min((k + 1) * episodes_per_shard, episodes)))
+        seeds = tuple(episode_seed(seed, i) for i in numbers)
+        if _finished(path, seeds):
+            skipped.append(path)
+        else:
+            jobs.append(_Job(path, numbers, seeds, make_episode, seed))
+    return jobs, skipped, removed
+
+
+def _remove_temporaries(shard: Path) -> list[Path]:
+    """Delete the temporary files of an unfinished ``shard``; the paths deleted."""
+    removed = []
+    for tmp in sorted(shard.parent.glob(f".{shard.name}.*.tmp")):
+        tmp.unlink(missing_ok=True)
+        removed.append(tmp)
+    return removed
+
+
 def _finished(path: Path, seeds: tuple[int, ...]) -> bool:
     """Whether ``path`` already holds exactly these episodes; raise if it holds another collection's."""
     if not path.exists():
@@ -189,7 +304,7 @@ def _finished(path: Path, seeds: tuple[int, ...]) -> bool:
     try:
         stored = tuple(read_shard_info(path).seeds.tolist())
     except ShardError as exc:
-        warnings.warn(f"rewriting unreadable shard: {exc}", stacklevel=3)
+        warnings.warn(f"rewriting unreadable shard: {exc}", stacklevel=4)
         return False
     if stored == seeds:
         return True
@@ -205,48 +320,121 @@ def _run(jobs: list[_Job], workers: int, show: bool, total: int) -> tuple[list[P
     """Run the jobs in worker processes; the shards written and their frames."""
     if not jobs:
         return [], 0
-    # Workers fork from a fresh server process, never from this one: MuJoCo / EGL contexts and HDF5 handles
-    # do not survive fork. The server imports rac-core once, so starting a worker takes milliseconds.
-    context = mp.get_context("forkserver")
-    context.set_forkserver_preload(["__main__", __name__])  # __main__: for make_episode defined in a script
-    reports = context.Queue()
-    bar = Progress(
-        TextColumn("collecting"), BarColumn(), MofNCompleteColumn(), TextColumn("episodes"),
-        TextColumn("{task.fields[rates]}"), TimeElapsedColumn(), TimeRemainingColumn(),
-        console=Console(stderr=True), disable=not show,
-    )
-    written: list[Path] = []
-    failure: CollectError | None = None
-    frames = reported_episodes = reported_frames = 0
-    started = time.monotonic()
-    with bar, ProcessPoolExecutor(min(workers, len(jobs)), mp_context=context, initializer=_init_worker, initargs=(reports,)) as pool:
-        task = bar.add_task("collect", total=total, rates="")
-        futures: dict[Future[_Outcome], _Job] = {pool.submit(_write_shard, job): job for job in jobs}
-        pending = set(futures)
-        while pending:
-            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-            for length in _drain(reports):
-                reported_episodes += 1
-                reported_frames += length
-            elapsed = max(time.monotonic() - started, 1e-9)
-            rates = f"{reported_episodes / elapsed:.1f} ep/s  {reported_frames / elapsed:.0f} frames/s"
-            bar.update(task, completed=reported_episodes, rates=rates)
-            for future in done:
-                job = futures[future]
-                outcome = _outcome(job, future)
-                if outcome.error is None:
-                    written.append(job.path)
-                    frames += outcome.frames
-                elif failure is None:
-                    failure = CollectError(outcome.error, job.path, outcome.episode, outcome.seed, outcome.details)
-                    for other in pending:  # shards already being written finish and are kept
-                        other.cancel()
-            pending = {f for f in pending if not f.cancelled()}
-        if failure is None:
-            bar.update(task, completed=total)  # the last reports may still be on their way
-    if failure is not None:
-        raise failure
-    return sorted(written), frames
+    pool = _WorkerPool(min(workers, len(jobs)))
+    try:
+        written, frames = pool.run(jobs, show, total)
+    except KeyboardInterrupt:
+        pool.stop()
+        for job in jobs:  # shards being written are discarded: only complete shards stay on disk
+            _remove_temporaries(job.path)
+        raise
+    except BaseException:
+        pool.stop()
+        raise
+    pool.close()
+    return written, frames
+
+
+@dataclass
+class _Counts:
+    """What the workers reported so far: episodes and frames written."""
+
+    episodes: int = 0
+    frames: int = 0
+    started: float = field(default_factory=time.monotonic)
+
+    def rates(self) -> str:
+        elapsed = max(time.monotonic() - self.started, 1e-9)
+        return f"{self.episodes / elapsed:.1f} ep/s  {self.frames / elapsed:.0f} frames/s"
+
+
+class _WorkerPool:
+    """Worker processes writing shards, which can be stopped promptly (Ctrl-C) without leaving half a shard."""
+
+    def __init__(self, workers: int) -> None:
+        # Workers fork from a fresh server process, never from this one: MuJoCo / EGL contexts and HDF5 handles
+        # do not survive fork. The server imports rac-core once, so starting a worker takes milliseconds.
+        context = mp.get_context("forkserver")
+        context.set_forkserver_preload(["__main__", __name__])  # __main__: for make_episode defined in a script
+        self._reports: mp.Queue[int] = context.Queue()
+        self._pids = context.SimpleQueue()  # written synchronously, so even a worker stuck in C code has reported
+        self._stop = context.Event()
+        self._futures: dict[Future[_Outcome], _Job] = {}
+        self._executor = ProcessPoolExecutor(
+            workers, mp_context=context, initializer=_init_worker, initargs=(self._reports, self._pids, self._stop)
+        )
+
+    def run(self, jobs: list[_Job], show: bool, total: int) -> tuple[list[Path], int]:
+        bar = Progress(
+            TextColumn("collecting"), BarColumn(), MofNCompleteColumn(), TextColumn("episodes"),
+            TextColumn("{task.fields[rates]}"), TimeElapsedColumn(), TimeRemainingColumn(),
+            console=Console(stderr=True), disable=not show,
+        )
+        written: list[Path] = []
+        failure: CollectError | None = None
+        frames = 0
+        counts = _Counts()
+        with bar:
+            task = bar.add_task("collect", total=total, rates="")
+            self._futures = {self._executor.submit(_write_shard, job): job for job in jobs}
+            pending = set(self._futures)
+            while pending:
+                done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                for length in _drain(self._reports):
+                    counts.episodes += 1
+                    counts.frames += length
+                bar.update(task, completed=counts.episodes, rates=counts.rates())
+                for future in done:
+                    job = self._futures[future]
+                    outcome = _outcome(job, future)
+                    if outcome.error is None:
+                        written.append(job.path)
+                        frames += outcome.frames
+                    elif failure is None:
+                        failure = _collect_error(job, outcome)
+                        for other in pending:  # shards already being written finish and are kept
+                            other.cancel()
+                pending = {f for f in pending if not f.cancelled()}
+            if failure is None:
+                bar.update(task, completed=total)  # the last reports may still be on their way
+        if failure is not None:
+            raise failure
+        return sorted(written), frames
+
+    def close(self) -> None:
+        self._executor.shutdown(wait=True)
+
+    def stop(self) -> None:
+        """Cancel queued shards, let running workers leave theirs between episodes, kill those that do not."""
+        self._stop.set()
+        for future in self._futures:
+            future.cancel()  # queued shards never start; those already handed to a worker see the stop at once
+        running = [f for f in self._futures if not f.done()]
+        try:
+            wait(running, timeout=_STOP_GRACE_S)
+        except KeyboardInterrupt:
+            pass  # Ctrl-C again: stop waiting and kill them now
+        if any(not f.done() for f in running):
+            # The executor notices a killed worker and terminates the rest itself.
+            for pid in _drain_simple(self._pids):
+                try:
+                    os.kill(pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        self._executor.shutdown(wait=True, cancel_futures=True)  # every worker has exited when this returns
+
+
+def _collect_error(job: _Job, outcome: _Outcome) -> CollectError:
+    """The error for a failed job, with the worker's failure as its cause."""
+    assert outcome.error is not None
+    error = CollectError(outcome.error, job.path, outcome.episode, outcome.seed, outcome.details)
+    cause: BaseException = WorkerTraceback(outcome.details) if outcome.details else BrokenProcessPool(outcome.error)
+    if outcome.errno is not None:
+        os_error = OSError(outcome.errno, os.strerror(outcome.errno), str(job.path))
+        os_error.__cause__ = cause
+        cause = os_error
+    error.__cause__ = cause
+    return error
 
 
 def _outcome(job: _Job, future: Future[_Outcome]) -> _Outcome:
@@ -261,6 +449,8 @@ def _outcome(job: _Job, future: Future[_Outcome]) -> _Outcome:
         )
     if outcome.error is None:
         return outcome
+    if outcome.errno is not None:
+        return replace(outcome, error=f"writing {job.path.name} in {job.path.parent}: {outcome.error}")
     where = f"episode {outcome.episode} (seed {outcome.seed})" if outcome.episode is not None else "finishing"
     return replace(outcome, error=f"{where} of {job.path.name} failed: {outcome.error}")
 
@@ -274,12 +464,60 @@ def _drain(reports: mp.Queue[int]) -> list[int]:
             return items
 
 
+def _drain_simple(items: Any) -> list[int]:
+    out = []
+    while not items.empty():
+        out.append(items.get())
+    return out
+
+
 _reports: mp.Queue[int] | None = None
+_stop: Any = None
 
 
-def _init_worker(reports: mp.Queue[int]) -> None:
-    global _reports
-    _reports = reports
+def _init_worker(reports: mp.Queue[int], pids: Any, stop: Any) -> None:
+    global _reports, _stop
+    # Ctrl-C reaches the whole process group: only the parent reacts, and tells the workers to stop.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _reports, _stop = reports, stop
+    pids.put(os.getpid())
+    # After a failed write (a full disk) HDF5 repeats the error for every object it frees: hundreds of
+    # lines, printed through both hooks, for what the shard's CollectError already reports once.
+    sys.unraisablehook = _unless_h5py_io_error(sys.unraisablehook, lambda u: (u.exc_value, str(u.object)))
+    sys.excepthook = _unless_h5py_io_error(sys.excepthook, lambda t, v, tb: (v, _innermost_file(tb)))
+
+
+def _unless_h5py_io_error(hook: Callable[..., None], inspect: Callable[..., tuple[Any, str]]) -> Callable[..., None]:
+    """``hook``, except for OS errors raised inside h5py; ``inspect(*args) -> (exception, where)``."""
+
+    def filtered(*args: Any) -> None:
+        exc, where = inspect(*args)
+        if not (where.startswith("h5py") and _ERRNO_IN_MESSAGE.search(str(exc))):
+            hook(*args)
+
+    return filtered
+
+
+def _innermost_file(tb: Any) -> str:
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    return tb.tb_frame.f_code.co_filename if tb is not None else ""
+
+
+class _Stopped(Exception):
+    """Raised in a worker between episodes once the parent asked the workers to stop."""
+
+
+def _check_stop() -> None:
+    if _stop is not None and _stop.is_set():
+        raise _Stopped
+
+
+def _check_episode(episode: Any, seed: int) -> None:
+    if not isinstance(episode, Episode):
+        raise TypeError(f"make_episode({seed}) returned {type(episode).__name__}, not an Episode")
+    if episode.seed != seed:
+        raise ValueError(f"make_episode({seed}) returned an episode with seed {episode.seed}")
 
 
 def _write_shard(job: _Job) -> _Outcome:
@@ -287,19 +525,40 @@ def _write_shard(job: _Job) -> _Outcome:
     number: int | None = None
     seed: int | None = None
     frames = 0
+    writing = True  # False while make_episode runs: an OS error there is the episode's, not the shard file's
     try:
+        _check_stop()
         with ShardWriter(job.path, attrs={"collection_seed": job.collection_seed, "first_episode": job.episodes[0]}) as writer:
             for number, seed in zip(job.episodes, job.seeds):
+                _check_stop()  # leaving the block by an exception removes the temporary file
+                writing = False
                 episode = job.make_episode(seed)
-                if not isinstance(episode, Episode):
-                    raise TypeError(f"make_episode({seed}) returned {type(episode).__name__}, not an Episode")
-                if episode.seed != seed:
-                    raise ValueError(f"make_episode({seed}) returned an episode with seed {episode.seed}")
+                _check_episode(episode, seed)
+                writing = True
                 writer.add(episode)
                 frames += episode.length
                 assert _reports is not None
                 _reports.put(episode.length)
             number = seed = None  # what fails from here on is finishing the file
+    except _Stopped:
+        return _Outcome(stopped=True, error="stopped")
     except Exception as exc:  # noqa: BLE001 - whatever the simulator raises is reported with its episode
-        return _Outcome(episode=number, seed=seed, error=f"{type(exc).__name__}: {exc}", details=traceback.format_exc())
+        details = traceback.format_exc()
+        code = _os_errno(exc) if writing else None
+        if code is not None:
+            return _Outcome(episode=number, seed=seed, error=os.strerror(code), details=details, errno=code)
+        return _Outcome(episode=number, seed=seed, error=f"{type(exc).__name__}: {exc}", details=details)
     return _Outcome(frames=frames)
+
+
+def _os_errno(exc: BaseException | None) -> int | None:
+    """The OS error number behind ``exc`` (an OSError's, or the one HDF5 quotes in its message), if any."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, OSError) and exc.errno:
+            return exc.errno
+        if match := _ERRNO_IN_MESSAGE.search(str(exc)):
+            return int(match.group(1))
+        exc = exc.__cause__ or exc.__context__
+    return None

@@ -1,6 +1,8 @@
 from __future__ import annotations
 
+import os
 import random
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +46,16 @@ def test_round_trip(tmp_path: Path) -> None:
     assert all(torch.equal(loaded.model[k], v) for k, v in original.model.items())
     assert loaded.path == path
     assert [p.name for p in path.parent.iterdir()] == ["model.pt"]  # no temp file left behind
+
+
+@pytest.mark.parametrize(("umask", "expected"), [(0o022, 0o644), (0o077, 0o600)])
+def test_a_checkpoint_gets_the_permissions_of_the_umask(tmp_path: Path, umask: int, expected: int) -> None:
+    previous = os.umask(umask)
+    try:
+        path = save_checkpoint(tmp_path / "model.pt", sample_checkpoint())
+    finally:
+        os.umask(previous)
+    assert oct(stat.S_IMODE(path.stat().st_mode)) == oct(expected)  # shared with the lab unless the umask says otherwise
 
 
 class Payload:

@@ -53,12 +53,22 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
     )
 
 
+def _is_validation_error(exc: BaseException) -> bool:
+    from pydantic import ValidationError
+
+    return isinstance(exc, ValidationError)
+
+
 def describe_error(exc: BaseException) -> str:
     """The message of a user error, bounded in length: ``OSError`` as "path: reason", others as they say."""
     if isinstance(exc, OSError) and exc.strerror and exc.filename is not None:
         message = f"{exc.filename}: {exc.strerror}"
         if exc.filename2 is not None:
             message += f" ({exc.filename2})"
+    elif _is_validation_error(exc):
+        from rac_core.validation import ConfigError, validation_problems
+
+        message = str(ConfigError(validation_problems(exc), "<options>"))  # type: ignore[arg-type]
     elif isinstance(exc, MemoryError):
         message = f"out of memory{': ' + str(exc) if str(exc) else ''} (a smaller batch, image or sample count needs less)"
     else:
@@ -242,15 +252,15 @@ def collect_command(
 ) -> None:
     """Collect random-policy episodes in the MuJoCo tabletop (resumable)."""
     _use_threads()
-    import yaml
-
     from rac_core.data import collect
-    from rac_core.sim.collection import RandomEpisodes, RandomPolicyConfig
     from rac_core.robot.arm import registered_spec
+    from rac_core.sim.collection import RandomEpisodes, RandomPolicyConfig
     from rac_core.sim.scene import SceneConfig
+    from rac_core.validation import load_model_file
+    from rac_core.yaml_files import read_yaml_mapping
 
-    scene_config = SceneConfig.model_validate(yaml.safe_load(scene.read_text()) if scene else {})
-    variant_fields = yaml.safe_load(variant.read_text()) if variant else None
+    scene_config = load_model_file(SceneConfig, scene, "scene config") if scene else SceneConfig()
+    variant_fields = read_yaml_mapping(variant, "robot variant", allow_empty=False) if variant else None
     spec, robot_variant = registered_spec(robot, variant_fields)
     policy = RandomPolicyConfig(length=length, xy_sigma=xy_sigma, correlation=correlation)
     maker = RandomEpisodes(spec, scene_config, policy, robot_variant, depth)
@@ -291,14 +301,14 @@ def train_command(
 ) -> None:
     """Train a world model on collected data (Adam 3e-4, scheduled sampling, KL 1e-4)."""
     _use_threads()
-    import yaml
-
     from rac_core.training import TrainConfig, train
+    from rac_core.validation import validate_model
+    from rac_core.yaml_files import read_yaml_mapping
 
-    extra = yaml.safe_load(config.read_text()) if config else {}
+    extra = read_yaml_mapping(config, "training config") if config else {}
     settings = {"kind": kind, "preset": preset, "steps": steps, "batch_size": batch_size, "action_dim": action_dim,
-                "device": device, "seed": seed, **(extra or {})}
-    train_config = TrainConfig.model_validate(settings)
+                "device": device, "seed": seed, **extra}
+    train_config = validate_model(TrainConfig, settings, str(config) if config else "<options>")
     datasets, prints = _datasets(data, train_config.n_future, train_config.action_dim)
     _report(train(train_config, datasets, out, fingerprint=prints), out)
 
@@ -375,7 +385,12 @@ def control_command(
     """Run closed-loop visual MPC episodes in the MuJoCo tabletop (resumes finished episodes)."""
     _use_threads()
     import rac_core
-    from rac_core.control.episodes import environment_for, make_task, run_episodes, summarise
+    from rac_core.control.episodes import (
+        environment_for,
+        make_task,
+        run_episodes,
+        summarise,
+    )
 
     controller = rac_core.build(config)
     chosen = make_task(task)
@@ -420,10 +435,7 @@ def experiment_transfer_command(
     _use_threads()
     from rac_core.experiments import load_transfer_config, run_experiment
 
-    experiment = load_transfer_config(config, seed=seed)
-    updates = {k: v for k, v in {"preset": preset, "device": device}.items() if v is not None}
-    if updates:
-        experiment = experiment.model_copy(update={"train": experiment.train.model_copy(update=updates)})
+    experiment = load_transfer_config(config, seed=seed, train={"preset": preset, "device": device})
     run_experiment(experiment, runs, "rac experiment transfer", console)
 
 

@@ -28,7 +28,7 @@ def invoke(*args: str, env: dict[str, str] | None = None):
 
 def assert_one_line_error(result, code: int = 1) -> str:
     assert result.exit_code == code, result.output
-    assert "Traceback" not in result.output
+    assert isinstance(result.exception, SystemExit), repr(result.exception)  # not a bug's traceback
     output = "".join(line for line in result.output.splitlines(keepends=True) if not line.startswith("torch threads:"))
     assert output.startswith("error: "), result.output
     return output
@@ -150,3 +150,21 @@ def _config_dict() -> dict:
     import yaml
 
     return yaml.safe_load(CONFIG)
+
+
+def test_command_line_overrides_are_validated_too(tmp_path: Path) -> None:
+    result = invoke("experiment", "transfer", "--runs", str(tmp_path), "--device", "banana")
+    output = assert_one_line_error(result).replace("\n", "")
+    assert "train.device" in output and "banana" in output
+    assert not any(tmp_path.iterdir())  # nothing started
+
+
+def test_every_yaml_option_is_read_within_limits(tmp_path: Path) -> None:
+    bomb = Path(__file__).parent / "fixtures" / "hostile" / "alias_bomb.yaml"
+    for args in (
+        ["collect", "--episodes", "1", "--out", str(tmp_path / "d"), "--scene", str(bomb)],
+        ["collect", "--episodes", "1", "--out", str(tmp_path / "d"), "--variant", str(bomb)],
+        ["train", "--data", str(tmp_path), "--out", str(tmp_path / "r"), "--config", str(bomb)],
+    ):
+        output = assert_one_line_error(invoke(*args)).replace("\n", "")
+        assert "alias_bomb.yaml" in output and "limit" in output, args

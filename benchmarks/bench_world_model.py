@@ -55,7 +55,10 @@ def timed(fn: Callable[[], object], repeats: int, device: torch.device) -> float
     return statistics.median(times)
 
 
-def train_step_seconds(preset: str, device: torch.device, batch: int, steps: int, repeats: int) -> tuple[float, int]:
+def train_step_seconds(
+    preset: str, device: torch.device, batch: int, steps: int, repeats: int, each_step: Callable[[], None] | None = None
+) -> tuple[float, int]:
+    """(median seconds of one training step, parameter count); ``each_step`` runs after every step."""
     torch.manual_seed(0)
     network = SVG(make_spec("ra", SVGOptions(preset=preset), (W, H), A)).to(device)
     optimizer = torch.optim.Adam(network.parameters(), lr=3e-4)
@@ -70,6 +73,8 @@ def train_step_seconds(preset: str, device: torch.device, batch: int, steps: int
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
+        if each_step is not None:
+            each_step()
 
     return timed(step, repeats, device), sum(p.numel() for p in network.parameters())
 

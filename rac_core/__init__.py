@@ -7,11 +7,7 @@ Public entry points::
     action = controller.act(observation, goal)
 """
 
-from rac_core.threads import set_wait_policy
-
-set_wait_policy()  # before torch loads OpenMP (see rac_core.threads)
-
-from rac_core.build import BuildError, build  # noqa: E402 - after the wait policy
+from rac_core.build import BuildError, build
 from rac_core.camera import Camera
 from rac_core.config import CameraConfig, ConfigError, ControllerConfig, config_schema, load_config
 from rac_core.control import Controller, PlanStep

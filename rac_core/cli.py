@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+import warnings
 from pathlib import Path
 from typing import Any, Callable, NoReturn
 
@@ -129,6 +130,11 @@ experiment_app = _Typer(help="Run the paper's experiments and write their report
 app.add_typer(experiment_app, name="experiment")
 
 
+def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int, file: Any = None, line: str | None = None) -> None:
+    """Warnings as one yellow line, ``warning: ...``, instead of Python's file and line."""
+    errors.print(f"warning: {message}", style="yellow", soft_wrap=True)
+
+
 _threads: int | None = None  # rac --threads
 
 
@@ -144,6 +150,7 @@ def options(
     if debug:
         os.environ["RAC_DEBUG"] = "1"
     _threads = threads
+    warnings.showwarning = _show_warning
 
 
 def _use_threads() -> None:
@@ -165,11 +172,13 @@ def plugins_command(
         table.add_column(column, overflow="fold")
     for info in host.plugins:
         dist = f"{info.distribution} {info.version}"
-        if info.status != "loaded":
+        if info.status not in ("loaded", "conflicted"):
             status = Text(info.status, style="red" if info.error is not None else "")
             table.add_row("-", "-", info.name, dist, status, info.error or "")
             continue
-        if not info.kinds:
+        for component, name in info.conflicts:
+            table.add_row(component, name, info.name, dist, Text("conflicted", style="red"), host.registry.conflict(component, name).describe())
+        if not info.kinds and not info.conflicts:
             table.add_row("-", "-", info.name, dist, "loaded", "registers nothing")
         for component, name in info.kinds:
             table.add_row(component, name, info.name, dist, "ok", host.registry.get(component, name).description)
@@ -479,6 +488,3 @@ def dataset_info_command(
         unfinished = f" ({len(info.partial)} unfinished temp file(s): a collection may be running)" if info.partial else ""
         fail(f"no dataset shards in {directory}{unfinished}")
 
-
-def main() -> None:  # pragma: no cover - console entry point
-    app()

@@ -18,6 +18,15 @@ def one_thread() -> Iterator[None]:
     torch.set_num_threads(threads)
 
 
+@pytest.fixture(autouse=True)
+def fixed_threads() -> Iterator[None]:
+    """No test leaves an automatic thread count behind for the next one to retune mid-run."""
+    from rac_core import threads
+
+    yield
+    threads.reset()
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     here = Path(__file__).parent
     for item in items:

@@ -367,5 +367,5 @@ def test_misspelled_plugin_names_in_the_selection_warn(monkeypatch: pytest.Monke
 
     listing = rac("plugins", env={"RAC_PLUGINS": "so101,frnaka"})
     assert listing.returncode == 0, listing.stderr
-    warning = "PluginSelectionWarning: RAC_PLUGINS names a plugin that is not installed: 'frnaka' (did you mean 'franka'?)"
+    warning = "warning: RAC_PLUGINS names a plugin that is not installed: 'frnaka' (did you mean 'franka'?)"
     assert warning in listing.stderr

@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -12,7 +14,8 @@ import torch
 from typer.testing import CliRunner
 
 from rac_core.cli import app
-from rac_core.threads import available_cpus, choose_threads, configure_threads
+from rac_core import threads
+from rac_core.threads import available_cpus, choose_threads, configure_threads, other_load
 
 
 @pytest.fixture(autouse=True)
@@ -24,10 +27,10 @@ def _no_thread_env(monkeypatch: pytest.MonkeyPatch):
     torch.set_num_threads(before)
 
 
-@pytest.mark.parametrize(("cpus", "load", "expected"), [(2, 0.0, 2), (2, 1.0, 1), (2, 0.4, 2), (2, 3.5, 1), (16, 6.2, 10), (1, 0.0, 1)])
+@pytest.mark.parametrize(("cpus", "load", "expected"), [(2, 0.0, 2), (2, 1.0, 1), (2, 0.4, 2), (2, 0.6, 1), (2, 3.5, 1), (16, 6.2, 10), (1, 0.0, 1)])
 def test_free_cpus_become_threads(cpus: int, load: float, expected: int) -> None:
     choice = choose_threads(cpus=cpus, load=load)
-    assert choice.threads == expected
+    assert choice.threads == expected and choice.adaptive
     assert f"{cpus} CPU(s)" in choice.reason
 
 
@@ -56,13 +59,46 @@ def test_cgroup_quota_caps_the_cpus(tmp_path: Path) -> None:
     assert available_cpus(tmp_path / "missing") == len(os.sched_getaffinity(0))
 
 
-def test_importing_rac_sets_a_passive_wait_policy_unless_told_otherwise() -> None:
-    code = "import os, rac_core, torch; print(os.environ.get('OMP_WAIT_POLICY'))"
-    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "PASSIVE"
-    out = subprocess.run([sys.executable, "-c", code], env={**env, "OMP_WAIT_POLICY": "ACTIVE"}, capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "ACTIVE"
+@contextmanager
+def spinning_core():
+    """Another process keeping one core busy."""
+    spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.3)  # started
+        yield
+    finally:
+        spinner.kill()
+        spinner.wait()
+
+
+def test_the_others_load_is_measured_without_our_own(tmp_path: Path) -> None:
+    with spinning_core():
+        assert other_load(0.5) >= 0.6
+        # Our own work is not the others': a busy loop here counts for nothing.
+        meter = threads._LoadMeter()
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            pass
+        assert meter.others() < 1.6  # the spinner's core, not ours too
+    stat = tmp_path / "stat"
+    stat.write_text("cpu  1 2 3 4\n")  # no per-CPU lines of ours: nothing measured
+    assert other_load(0.01, stat) == 0.0
+    assert other_load(0.01, tmp_path / "missing") == 0.0
+
+
+@pytest.mark.skipif(available_cpus() < 2, reason="needs 2 CPUs to give one up")
+def test_an_automatic_count_follows_other_work() -> None:
+    cpus = available_cpus()
+    choice = configure_threads(interval=0.0)
+    assert choice.adaptive
+    with spinning_core():
+        time.sleep(0.5)
+        threads.tick()
+        assert torch.get_num_threads() <= cpus - 1
+    configure_threads(1)  # explicit: fixed
+    with spinning_core():
+        threads.tick()
+    assert torch.get_num_threads() == 1
 
 
 def test_compute_commands_report_their_threads(tmp_path: Path) -> None:

@@ -22,6 +22,7 @@ from rac_core.robot.spec import RobotSpec
 from rac_core.sim.env import EnvObservation, TabletopEnv
 from rac_core.sim.scene import SceneConfig
 from rac_core.sim.tasks import PickPlaceTask, PushTask
+from rac_core.threads import tick as follow_free_cores
 
 __all__ = [
     "TASKS",
@@ -169,6 +170,7 @@ def run_episode(controller: Controller, env: TabletopEnv, task: Task, instance: 
     result.object_positions.append(observation.object_poses[0, :3].astype(float).tolist())
     for step in range(task.steps):
         index = task.goal_index(step)
+        follow_free_cores()  # other work on the machine may have started or stopped
         plan = controller.plan(observation.to_observation(), goals[index])
         action = plan.action.detach().cpu().numpy().astype(np.float64)
         observation = env.step(action)

@@ -5,6 +5,7 @@ See docs/data.md for the episode fields, the shard layout and how collection and
 
 from rac_core.data.collect import (
     CollectError,
+    CollectionInterrupted,
     CollectResult,
     collect,
     episode_seed,
@@ -36,6 +37,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "STATE_DIM",
     "CollectError",
+    "CollectionInterrupted",
     "CollectResult",
     "DatasetInfo",
     "Episode",

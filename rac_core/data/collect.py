@@ -481,6 +481,9 @@ def _init_worker(reports: mp.Queue[int], pids: Any, stop: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _reports, _stop = reports, stop
     pids.put(os.getpid())
+    import torch
+
+    torch.set_num_threads(1)  # one worker per core: more threads would only contend with the other workers
     # After a failed write (a full disk) HDF5 repeats the error for every object it frees: hundreds of
     # lines, printed through both hooks, for what the shard's CollectError already reports once.
     sys.unraisablehook = _unless_h5py_io_error(sys.unraisablehook, lambda u: (u.exc_value, str(u.object)))

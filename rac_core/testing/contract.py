@@ -27,6 +27,8 @@ class ComponentContract:
     @classmethod
     def registry(cls) -> Registry:
         host = PluginHost().load()
+        conflict = host.registry.conflict(cls.component, cls.kind)
+        assert conflict is None, conflict.describe() if conflict else ""
         owner = next((p for p in host.plugins if p.status == "failed"), None)
         assert (cls.component, cls.kind) in [k for p in host.plugins for k in p.kinds], (
             f"{cls.component} kind {cls.kind!r} is not registered by any installed plugin"

@@ -28,6 +28,7 @@ from torch.utils.data import DataLoader, Dataset
 from tqdm.auto import tqdm
 
 from rac_core.io import atomic_write_text
+from rac_core.threads import tick as follow_free_cores
 from rac_core.training.augment import add_occluders
 from rac_core.training.checkpoints import (
     Checkpoint,
@@ -304,6 +305,7 @@ class _Run:
             while self.step < config.steps:
                 batch = to_batch(next(batches), replica.device)
                 losses, prediction, teacher = self._step(batch)
+                follow_free_cores()  # other work on the machine may have started or stopped
                 self.step += 1
                 run_steps += 1
                 window += torch.tensor(losses, dtype=torch.float64)

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     Field,
@@ -55,6 +56,7 @@ __all__ = [
     "config_schema",
     "validate_component",
     "MAX_IMAGE_SIZE",
+    "CameraList",
 ]
 
 ConfigSource = Union["ControllerConfig", dict[str, Any], str, Path]
@@ -122,6 +124,10 @@ class CameraConfig(BaseModel):
         return Camera.look_at(self.name, self.eye, self.target, self.fovy_deg, self.width, self.height)
 
 
+CameraList = Annotated[list[CameraConfig], Field(min_length=1), AfterValidator(unique_names)]
+"""At least one view; names unique."""
+
+
 class ActionSpaceConfig(BaseModel):
     """Bounds of one action: (dx, dy) for pushing or (dx, dy, dz, dyaw, gripper).
 
@@ -175,16 +181,11 @@ class ControllerConfig(BaseModel):
     world_model: SerializeAsAny[ComponentConfig]
     cost: SerializeAsAny[ComponentConfig]
     planner: SerializeAsAny[ComponentConfig]
-    cameras: list[CameraConfig] = Field(default_factory=lambda: [CameraConfig()], min_length=1)
+    cameras: CameraList = Field(default_factory=lambda: [CameraConfig()])
     action: ActionSpaceConfig = Field(default_factory=ActionSpaceConfig)
     device: Device = "cpu"
     seed: Seed = 0
 
-    @field_validator("cameras")
-    @classmethod
-    def _unique_cameras(cls, cameras: list[CameraConfig]) -> list[CameraConfig]:
-        unique_names(cameras)
-        return cameras
 
 
 def _read(source: ConfigSource) -> tuple[dict[str, Any], str]:

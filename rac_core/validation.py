@@ -80,12 +80,13 @@ Device = Annotated[str, AfterValidator(check_device), Field(description="torch d
 """A torch device string, checked by :func:`check_device`."""
 
 
-def unique_names(cameras: list[Any]) -> None:
-    """Raise ``ValueError`` if two of ``cameras`` share a name (images, files and views are keyed by it)."""
+def unique_names(cameras: list[Any]) -> list[Any]:
+    """``cameras`` if no two share a name (images, files and views are keyed by it), else ``ValueError``."""
     names = [c.name for c in cameras]
     repeated = sorted({n for n in names if names.count(n) > 1})
     if repeated:
         raise ValueError(f"camera names must be unique; repeated: {quote(repeated)}")
+    return cameras
 
 
 class ConfigError(ValueError):

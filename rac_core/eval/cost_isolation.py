@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from rac_core.config import CameraConfig, ConfigError, load_config
+from rac_core.config import CameraConfig, CameraList, ConfigError, load_config
 from rac_core.io import atomic_write_bytes, atomic_write_text
 from rac_core.validation import (
     Device,
@@ -39,7 +39,6 @@ from rac_core.validation import (
     Seed,
     load_model_file,
     quote,
-    unique_names,
 )
 
 __all__ = ["CostIsolationConfig", "check_controllers", "controller_config", "load_study_config", "run_cost_isolation", "write_report"]
@@ -110,7 +109,7 @@ class CostIsolationConfig(BaseModel):
     lift_bound: float = Field(0.03, ge=0, le=MAX_DISTANCE, allow_inf_nan=False)
     planner: dict[str, Any] = Field(default_factory=_default_planner)
     costs: dict[str, dict[str, Any]] = Field(default_factory=_default_costs, min_length=1)
-    cameras: list[CameraConfig] = Field(default_factory=_default_cameras, min_length=1)
+    cameras: CameraList = Field(default_factory=_default_cameras)
     threads: int = Field(0, ge=0, le=MAX_THREADS)
     device: Device = "cpu"
     gifs: bool = True
@@ -124,12 +123,6 @@ class CostIsolationConfig(BaseModel):
             if not isinstance(section, dict) or "kind" not in section:
                 raise ValueError(f"cost {quote(name)} must be a section with a kind, e.g. {{kind: ra}}, got {quote(section)}")
         return costs
-
-    @field_validator("cameras")
-    @classmethod
-    def _unique_cameras(cls, cameras: list[CameraConfig]) -> list[CameraConfig]:
-        unique_names(cameras)
-        return cameras
 
     @model_validator(mode="after")
     def _check_sections(self) -> "CostIsolationConfig":

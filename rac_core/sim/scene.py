@@ -16,15 +16,15 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator  # noqa: E402
+from pydantic import BaseModel, ConfigDict, Field, model_validator  # noqa: E402
 
 from rac_core.camera import Camera  # noqa: E402
-from rac_core.config import CameraConfig  # noqa: E402
+from rac_core.config import CameraConfig, CameraList  # noqa: E402
 from rac_core.robot.mujoco_model import RobotHandles, RobotIds, attach_robot  # noqa: E402
 from rac_core.robot.spec import RobotSpec  # noqa: E402
 from rac_core.robot.variants import RobotVariant  # noqa: E402
 from rac_core.sim.hand import refine_hand_collisions, set_grip  # noqa: E402
-from rac_core.validation import Finite, PositiveFinite, unique_names
+from rac_core.validation import Finite, PositiveFinite  # noqa: E402
 
 __all__ = ["ObjectConfig", "PlatformConfig", "SceneConfig", "Scene", "build_scene", "ROBOT_GROUP", "FRONT_VIEW", "SIDE_VIEW"]
 
@@ -122,19 +122,13 @@ class SceneConfig(BaseModel):
 
     objects: list[ObjectConfig] = Field(default_factory=lambda: [ObjectConfig()], min_length=1, max_length=3)
     platform: PlatformConfig | None = None
-    cameras: list[CameraConfig] = Field(default_factory=_default_cameras, min_length=1)
+    cameras: CameraList = Field(default_factory=_default_cameras)
     table_size: tuple[Extent, Extent] = (0.5, 0.5)
     timestep: float = Field(0.008, gt=0, le=0.01)
     shadows: bool = False
     supersample: int = Field(2, ge=1, le=4)
     robot_friction: PositiveFinite = 1.0
     grip_force: PositiveFinite = 10.0
-
-    @field_validator("cameras")
-    @classmethod
-    def _unique_cameras(cls, cameras: list[CameraConfig]) -> list[CameraConfig]:
-        unique_names(cameras)
-        return cameras
 
 
 @dataclass

@@ -304,7 +304,9 @@ class Kinematics:
                 align[:3, :3] = _z_to_axis(j.axis)
                 steps.append(acc @ align)
                 acc = align.T
-        steps.append(acc)
+        tool = np.eye(4)
+        tool[:3, 3] = self.spec.ee_offset  # the tool point in the ee link frame
+        steps.append(acc @ tool)
         return steps[0][:3, :].T.copy(), np.stack([_column_maps(s) for s in steps[1:]])
 
     def _tree_drive(self) -> np.ndarray:
@@ -400,7 +402,8 @@ class Kinematics:
             q: [B, J] arm joint positions.
 
         Returns:
-            [B, 4, 4] homogeneous transforms (world from ``spec.ee_link``).
+            [B, 4, 4] homogeneous transforms (world from the tool frame: ``spec.ee_link``'s frame
+            moved to ``spec.ee_offset``).
         """
         check_batch(q, self.dof, "q")
         rot, pos, _, _ = self.chain(q)

@@ -10,6 +10,7 @@ workspace, one set of objects and one set of cameras serve every robot.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -88,7 +89,7 @@ class RobotSpec:
         name: registry name, e.g. ``"franka"``.
         urdf: path of the URDF; ``package://example-robot-data/robots`` URIs inside it are resolved
             against :func:`example_robot_data_dir`.
-        ee_link: link whose frame is the tool point (between the fingers).
+        ee_link: link whose frame is the tool frame; the tool point is ``ee_offset`` in it.
         arm_joints: names of the J actuated arm joints, base to tip; the order of every joint vector.
         gripper_joints: names of the finger joints (may be empty).
         gripper_open: finger joint positions when fully open, one per gripper joint.
@@ -102,6 +103,9 @@ class RobotSpec:
             by a rotation of ``yaw`` about world z.
         push_height: end-effector z (world) used for pushing at a fixed height.
         yaw_limits: range of commanded yaw (radians); targets are clipped into it.
+        ee_offset: the tool point (between the fingers, or the tip of a tool) in the ``ee_link``
+            frame, metres, for a robot without a link there: the end-effector position that actions
+            move, IK reaches and workspaces bound is this point; its orientation is ``ee_link``'s.
         mask_point_spacing_px: default surface point spacing of its torch masks, pixels (see
             :class:`rac_core.robot.mask_renderer.TorchMaskRenderer`): robots with fine gaps between
             parts need 0.5; broad, smooth arms keep their accuracy at coarser spacing, for a
@@ -122,6 +126,7 @@ class RobotSpec:
     ee_down_rpy: tuple[float, float, float] = (3.141592653589793, 0.0, 0.0)
     push_height: float = 0.02
     yaw_limits: tuple[float, float] = (-1.5707963267948966, 1.5707963267948966)
+    ee_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mask_point_spacing_px: float = 0.5
     description: str = field(default="", compare=False)
 
@@ -130,6 +135,8 @@ class RobotSpec:
             raise ValueError(
                 f"robot {self.name!r}: home has {len(self.home)} values for {len(self.arm_joints)} arm joints"
             )
+        if len(self.ee_offset) != 3 or not all(math.isfinite(v) for v in self.ee_offset):
+            raise ValueError(f"robot {self.name!r}: ee_offset must be 3 finite numbers (metres), got {self.ee_offset}")
         if not (len(self.gripper_joints) == len(self.gripper_open) == len(self.gripper_closed)):
             raise ValueError(
                 f"robot {self.name!r}: gripper_joints, gripper_open and gripper_closed must have equal lengths"

@@ -6,7 +6,8 @@ Two flavours of the same robot:
   which ignore geometry but need every link and joint.
 * :func:`mujoco_urdf` — the URDF MuJoCo compiles: ``<visual>`` elements (DAE meshes MuJoCo cannot
   read) are dropped, so the STL/primitive collision geometry is what MuJoCo renders and what the
-  robot masks show, and a ``<mujoco>`` compiler block keeps every link a separate body with absolute
+  robot masks show; the arm joints' ``<dynamics>`` (damping, friction) are dropped, since the arm is
+  position-controlled; a ``<mujoco>`` compiler block keeps every link a separate body with absolute
   mesh paths.
 
 Link lengthening (:attr:`RobotVariant.link_scale`), factor ``k`` for link ``L``:
@@ -66,12 +67,28 @@ def mujoco_urdf(spec: RobotSpec, variant: RobotVariant | None = None) -> str:
     for link in root.iter("link"):
         for visual in link.findall("visual"):
             link.remove(visual)
+    _drop_arm_dynamics(root, spec)
     for mesh in root.iter("mesh"):  # dense scans render slowly and look the same at 64 x 48
         mesh.set("filename", str(render_mesh(Path(mesh.get("filename", "")))))
     for old in root.findall("mujoco"):
         root.remove(old)
     ET.SubElement(ET.SubElement(root, "mujoco"), "compiler", _MUJOCO_COMPILER)
     return ET.tostring(root, encoding="unicode")
+
+
+def _drop_arm_dynamics(root: ET.Element, spec: RobotSpec) -> None:
+    """Remove ``<dynamics>`` (damping, friction) from the arm joints.
+
+    The simulated arm is position-controlled, as real arms are at this level: their joint controllers
+    compensate the drive's own damping and friction. Kept in the model, example-robot-data's values
+    for some arms (damping 2-10 N m s/rad, friction 1 N m) are far beyond what the servo's gains are
+    tuned for, and the end effector missed its targets by about 1 cm.
+    """
+    arm = set(spec.arm_joints)
+    for joint in root.iter("joint"):
+        if joint.get("name") in arm:
+            for dynamics in joint.findall("dynamics"):
+                joint.remove(dynamics)
 
 
 def urdf_link_names(spec: RobotSpec) -> tuple[str, ...]:
@@ -103,12 +120,21 @@ def _parse(spec: RobotSpec, variant: RobotVariant | None) -> ET.Element:
 
 
 def _resolve_uri(uri: str, urdf_path: Path) -> Path:
+    """A mesh URI as a path: example-robot-data's package, another ``package://NAME/...`` found as a
+    folder ``NAME`` above the URDF (a ROS description package shipped whole, e.g. as a plugin's
+    package data), ``file://`` or a path relative to the URDF."""
     if uri.startswith(_ERD_PACKAGE):
         return example_robot_data_dir() / uri[len(_ERD_PACKAGE) :]
     if uri.startswith("package://"):
-        raise FileNotFoundError(
-            f"URDF {urdf_path}: cannot resolve mesh {uri!r}; only {_ERD_PACKAGE} URIs and file paths are supported"
-        )
+        package, _, rest = uri[len("package://") :].partition("/")
+        root = next((p for p in Path(urdf_path).resolve().parents if p.name == package), None)
+        if root is None:
+            raise FileNotFoundError(
+                f"URDF {urdf_path}: cannot resolve mesh {uri!r}: no folder {package!r} above the URDF; ship the "
+                f"description package whole (its folder named {package!r}), or use {_ERD_PACKAGE} URIs or paths "
+                "relative to the URDF"
+            )
+        return root / rest
     local = Path(uri.removeprefix("file://"))
     return local if local.is_absolute() else urdf_path.parent / local
 

@@ -110,7 +110,8 @@ def set_grip(model: mujoco.MjModel, ids: RobotIds, spec: RobotSpec, force: float
     mujoco.mj_crb(model, data)
     dense = np.zeros((model.nv, model.nv))
     mujoco.mj_fullM(model, data, dense)
-    tool = data.xpos[ids.bodies[spec.ee_link]]
+    ee = ids.bodies[spec.ee_link]
+    tool = data.xpos[ee] + data.xmat[ee].reshape(3, 3) @ np.asarray(spec.ee_offset)
     span = np.abs(np.asarray(spec.gripper_closed) - np.asarray(spec.gripper_open))
     for actuator, index in zip(ids.gripper_actuators, ids.gripper_actuated):
         joint = model.actuator_trnid[actuator, 0]

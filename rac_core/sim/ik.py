@@ -71,6 +71,7 @@ class ArmIK:
         self._qpos = scene.robot.arm_qpos
         self._joints = self.model.dof_jntid[scene.robot.arm_dof]
         self._ee = scene.robot.bodies[kinematics.spec.ee_link]
+        self._offset = np.asarray(kinematics.spec.ee_offset, dtype=np.float64)
         self.r_down = rpy_matrix(kinematics.spec.ee_down_rpy)
         self._lower = kinematics.lower.numpy()
         self._upper = kinematics.upper.numpy()
@@ -79,10 +80,12 @@ class ArmIK:
         self._nullspace = _NULLSPACE_GAIN if kinematics.dof > 6 else 0.0
 
     def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """End-effector position ``[3]`` and rotation ``[3, 3]`` (world from ee) at joints ``q [J]``."""
+        """Tool point ``[3]`` (``spec.ee_offset`` in the ee link) and rotation ``[3, 3]`` (world from
+        ee) at joints ``q [J]``."""
         self._data.qpos[self._qpos] = q
         mujoco.mj_kinematics(self.model, self._data)
-        return self._data.xpos[self._ee].copy(), self._data.xmat[self._ee].reshape(3, 3).copy()
+        rotation = self._data.xmat[self._ee].reshape(3, 3).copy()
+        return self._data.xpos[self._ee] + rotation @ self._offset, rotation
 
     def ee_pose(self, q: np.ndarray) -> np.ndarray:
         """(x, y, z, yaw) ``[4]`` at joints ``q [J]``."""

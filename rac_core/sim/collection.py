@@ -88,6 +88,16 @@ class RandomEpisodes:
         return episode_from(env, observations, actions, seed, self.variant, self.depth)
 
     def _reset(self, env: TabletopEnv, rng: np.random.Generator) -> EnvObservation:
+        objects, q = self.sample_start(env, rng)
+        return env.reset(object_poses=objects, joints=q, gripper=1.0)
+
+    def sample_start(self, env: TabletopEnv, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """An episode's start from ``rng``: object poses ``[N, 3]`` (x, y, yaw) and arm joints ``[J]``.
+
+        The gripper's sampled start is moved horizontally away from the nearest object until the robot
+        clears every object (:meth:`TabletopEnv.clear_start`), so no episode starts with the hand on
+        an object; that takes no draws from ``rng``.
+        """
         p = self.policy
         n = len(env.scene.object_qpos)
         objects = np.zeros((n, 3))
@@ -102,8 +112,8 @@ class RandomEpisodes:
                     break
             objects[i] = [*xy, rng.uniform(-np.pi, np.pi)]
         start = np.array([*_disc(rng, p.start_spread), self.robot.push_height, 0.0])
-        return env.reset(object_poses=objects, joints=env.joints_for(start), gripper=1.0)
-
+        _, q = env.clear_start(start, _away_from_objects(env, start[:2], objects), objects, gripper=1.0)
+        return objects, q
 
 
 def episode_from(
@@ -134,6 +144,17 @@ def episode_from(
         extrinsics=np.stack([c.world_to_camera for c in env.cameras]),
         task=task,
     )
+
+
+def _away_from_objects(env: TabletopEnv, xy: np.ndarray, objects: np.ndarray) -> np.ndarray:
+    """[3] horizontal unit direction from the object nearest ``xy [2]`` (of ``objects [N, 3]``) to ``xy``:
+    where a start that lands on an object moves to clear it. Toward the robot's base if ``xy`` is that
+    object's centre."""
+    offsets = xy - objects[:, :2]
+    offset = offsets[np.argmin(np.linalg.norm(offsets, axis=1))]
+    if np.linalg.norm(offset) < 1e-6:
+        offset = np.asarray(env.spec.base_position[:2], dtype=np.float64) - xy
+    return np.array([*(offset / np.linalg.norm(offset)), 0.0])
 
 
 def _disc(rng: np.random.Generator, radius: float) -> np.ndarray:

@@ -144,6 +144,8 @@ class TabletopEnv:
         self.ik = ArmIK(self.scene, self.arm.kinematics, self.arm.ik_iterations)
         self.motion = JointMotion(self.scene, self.substeps)
         self._render_data = mujoco.MjData(self.model)
+        self._probe = mujoco.MjData(self.model)  # clearance checks of candidate starts
+        self._colliders, self._obstacles = _clearance_geoms(self.scene)
         self._low = np.asarray(robot.workspace.low)
         self._span = np.asarray(robot.workspace.high) - self._low
         self.gripper = 0.0
@@ -252,6 +254,62 @@ class TabletopEnv:
         above[2] = self.spec.workspace.high[2]
         q, _ = self.ik.solve(above, np.asarray(self.spec.home, dtype=np.float64))
         return self.ik.solve(target, q)[0]
+
+    def clearance(self, joints: np.ndarray, object_poses: np.ndarray, gripper: float, within: float = 0.05) -> float:
+        """Smallest distance, metres, between the robot's colliding geoms and the objects (and the
+        platform) with the arm at ``joints [J]``, the gripper at command ``gripper`` and the objects at
+        ``object_poses [N, 3]`` / ``[N, 7]``; negative when they interpenetrate, ``within`` when
+        nothing is closer than that. The simulation's state is not touched."""
+        d = self._probe
+        mujoco.mj_resetData(self.model, d)
+        self.scene.robot.set_positions(d, np.asarray(joints, dtype=np.float64), self.motion.gripper_joints(gripper))
+        self.set_object_poses(object_poses, d)
+        mujoco.mj_kinematics(self.model, d)
+        return _min_distance(self.model, d, self._colliders, self._obstacles, within)
+
+    def clear_start(
+        self,
+        ee_pose: np.ndarray,
+        away: np.ndarray,
+        object_poses: np.ndarray,
+        gripper: float,
+        min_clearance: float = 0.004,
+        max_travel: float = 0.2,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The robot's start nearest ``ee_pose [4]`` along ``away [3]`` that keeps its hand clear of the objects.
+
+        A sampled start ignores how big the hand is; placing a wide one there would shove the objects
+        when the reset settles. Candidates ``ee_pose + s * away`` (s >= 0, height and yaw moved only as
+        ``away`` says) are tried from s = 0, each solved by :meth:`joints_for`, until the robot is at
+        least ``min_clearance`` from every object and the platform. Each move is the missing clearance
+        (at least 1 mm): moving the hand by s changes its distance by at most s, so it never overshoots.
+        Deterministic; returns ``ee_pose`` itself when it is already clear.
+
+        Returns:
+            (ee [4], joints [J]): the start actually used (the pose reached at those joints) and its joints.
+
+        Raises:
+            ValueError: ``away`` is not a finite non-zero 3-vector.
+            RuntimeError: no clear start within ``max_travel``.
+        """
+        away = np.asarray(away, dtype=np.float64)
+        norm = float(np.linalg.norm(away)) if away.shape == (3,) and np.isfinite(away).all() else 0.0
+        if norm == 0.0:
+            raise ValueError(f"away must be a finite non-zero 3-vector, got {away.tolist()}")
+        unit, start = away / norm, np.asarray(ee_pose, dtype=np.float64)
+        travel, gap = 0.0, -np.inf
+        while travel <= max_travel:
+            candidate = start.copy()
+            candidate[:3] += travel * unit
+            q = self.joints_for(candidate)
+            gap = self.clearance(q, object_poses, gripper, within=2 * min_clearance)
+            if gap >= min_clearance:
+                return (start if travel == 0.0 else self.ik.ee_pose(q)), q
+            travel += max(min_clearance - gap, 1e-3)
+        raise RuntimeError(
+            f"no start clear of the objects within {max_travel} m of {start.tolist()} along {unit.tolist()} "
+            f"(robot {self.spec.name!r}, last clearance {gap * 1000:.1f} mm)"
+        )
 
     def ik_target(self, action: np.ndarray) -> tuple[np.ndarray, bool]:
         """Joint targets ``[J]`` for an action (and whether IK reached the clipped target)."""
@@ -389,6 +447,29 @@ def _update_kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:
     """Body, geom, camera and light poses of ``data.qpos``: all rendering reads; the state is unchanged."""
     mujoco.mj_kinematics(model, data)
     mujoco.mj_camlight(model, data)
+
+
+def _clearance_geoms(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """Ids of the robot geoms that collide with anything ``[R]`` and of what a start must stay clear
+    of ``[O]``: every object geom and the platform (the table is where the hand works)."""
+    model = scene.model
+    colliders = np.array([g for g in scene.robot.geoms if model.geom_contype[g] or model.geom_conaffinity[g]], dtype=int)
+    obstacles = [g for g in range(model.ngeom) if model.geom_bodyid[g] in scene.object_bodies]
+    platform = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "platform")
+    return colliders, np.array(obstacles + ([platform] if platform >= 0 else []), dtype=int)
+
+
+def _min_distance(model: mujoco.MjModel, data: mujoco.MjData, a: np.ndarray, b: np.ndarray, within: float) -> float:
+    """Smallest signed distance between geoms ``a [R]`` and ``b [O]`` that can collide, at ``data``'s
+    kinematics, capped at ``within``; bounding spheres skip the pairs that are surely farther."""
+    best = within
+    for g in b:
+        centre = np.linalg.norm(data.geom_xpos[a] - data.geom_xpos[g], axis=1)
+        near = a[centre - model.geom_rbound[a] - model.geom_rbound[g] < best]
+        for r in near:
+            if (model.geom_contype[r] & model.geom_conaffinity[g]) or (model.geom_contype[g] & model.geom_conaffinity[r]):
+                best = min(best, mujoco.mj_geomDistance(model, data, int(r), int(g), best, None))
+    return float(best)
 
 
 def _object_poses(qpos: np.ndarray, addresses: np.ndarray, batched: bool = False) -> np.ndarray:

@@ -162,14 +162,22 @@ class PickPlaceTask:
         period = math.pi / 2 if math.isclose(block.size[0], block.size[1]) else math.pi
         return (object_yaw + period / 2) % period - period / 2
 
-    def reset(self, env: TabletopEnv, instance: PickPlaceInstance) -> EnvObservation:
-        """Block at its start, gripper open above it (plus the instance's noise), yaw 0."""
+    def start(self, env: TabletopEnv, instance: PickPlaceInstance) -> tuple[np.ndarray, np.ndarray]:
+        """``env``'s robot's start for ``instance``: (ee pose [4], joints [J]), the open gripper above the
+        block (plus the instance's noise, yaw 0), raised until the robot clears the block and the
+        platform (:meth:`TabletopEnv.clear_start`)."""
         grasp = self.grasp(env)
         xy = grasp.tool_xy(instance.object_start[:2], 0.0, held=False) + instance.ee_noise[:2]
         ee = np.array([*xy, grasp.height + self.config.hover_height + instance.ee_noise[2], 0.0])
         ee[:3] = np.clip(ee[:3], env.spec.workspace.low, env.spec.workspace.high)
         objects = with_others_parked(env, instance.object_start)
-        return env.reset(object_poses=objects, joints=env.joints_for(ee), gripper=0.0)
+        return env.clear_start(ee, np.array([0.0, 0.0, 1.0]), objects, gripper=0.0)
+
+    def reset(self, env: TabletopEnv, instance: PickPlaceInstance) -> EnvObservation:
+        """Block at its start, gripper open at the robot's start (:meth:`start`); the observation's
+        ``ee_pose`` is the start used."""
+        _, q = self.start(env, instance)
+        return env.reset(object_poses=with_others_parked(env, instance.object_start), joints=q, gripper=0.0)
 
     def goal_object_poses(self, instance: PickPlaceInstance) -> np.ndarray:
         """[3, 7] block pose (position + quaternion wxyz) of the pick, lift and place goals."""

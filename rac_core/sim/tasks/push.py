@@ -4,7 +4,8 @@ The object starts near the workspace centre, the goal is a fixed distance away i
 direction, and the gripper starts closed behind the object (on the far side from the goal) at the
 push height, with a little noise. Its yaw puts the closing axis across the push direction: the
 shipped hands are about 2 cm thick that way (5 cm along the closing axis), so they push with a
-broad face and start clear of the object whatever its yaw. Success: the object's centre ends within ``success_threshold``
+broad face and start clear of the object whatever its yaw; a wider hand (a bare flange) starts
+further back, just clear of the object (:meth:`PushTask.start`). Success: the object's centre ends within ``success_threshold``
 of the goal in the table plane. Instances come from a seed, so every controller and every robot
 sees the same ones.
 """
@@ -60,7 +61,8 @@ class PushInstance:
         seed: the seed it was sampled from.
         object_start: [3] (x, y, yaw) of the object.
         object_goal: [3] (x, y, yaw) goal of the object (same yaw).
-        ee_start: [4] (x, y, z, yaw) gripper start.
+        ee_start: [4] (x, y, z, yaw) nominal gripper start; a robot whose hand would touch the object
+            there starts further back (:meth:`PushTask.start`).
     """
 
     seed: int
@@ -106,9 +108,23 @@ class PushTask:
             ee_start=np.array([*ee_xy, push_height, ee_yaw]),
         )
 
+    def start(self, env: TabletopEnv, instance: PushInstance) -> tuple[np.ndarray, np.ndarray]:
+        """``env``'s robot's start for ``instance``: (ee pose [4], joints [J]).
+
+        ``instance.ee_start`` moved back against the push direction (same height and yaw) until the
+        robot clears the object (:meth:`TabletopEnv.clear_start`): a hand wider than the sampled
+        ``behind_distance`` allows would otherwise shove the object as the reset settles. Only the
+        robot's start depends on the robot; the object's start and goal do not.
+        """
+        line = instance.object_goal[:2] - instance.object_start[:2]
+        away = np.array([*(-line / np.linalg.norm(line)), 0.0])
+        objects = with_others_parked(env, instance.object_start)
+        return env.clear_start(instance.ee_start, away, objects, gripper=1.0)
+
     def reset(self, env: TabletopEnv, instance: PushInstance) -> EnvObservation:
-        """Put the object at its start and the gripper (closed) at its start pose."""
-        q = env.joints_for(instance.ee_start)
+        """Put the object at its start and the gripper (closed) at the robot's start (:meth:`start`);
+        the observation's ``ee_pose`` is the start used."""
+        _, q = self.start(env, instance)
         return env.reset(object_poses=with_others_parked(env, instance.object_start), joints=q, gripper=1.0)
 
     def goal(self, env: TabletopEnv, instance: PushInstance) -> Goal:

@@ -128,6 +128,8 @@ evaluate_app = _Typer(help="Evaluate trained models.", no_args_is_help=True)
 app.add_typer(evaluate_app, name="evaluate")
 experiment_app = _Typer(help="Run the paper's experiments and write their reports.", no_args_is_help=True)
 app.add_typer(experiment_app, name="experiment")
+robot_app = _Typer(help="Look at installed robots in the tabletop scene.", no_args_is_help=True)
+app.add_typer(robot_app, name="robot")
 
 
 def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int, file: Any = None, line: str | None = None) -> None:
@@ -487,4 +489,25 @@ def dataset_info_command(
     if info.shards == 0:
         unfinished = f" ({len(info.partial)} unfinished temp file(s): a collection may be running)" if info.partial else ""
         fail(f"no dataset shards in {directory}{unfinished}")
+
+
+@robot_app.command("show")
+def robot_show_command(
+    kind: str = typer.Argument(..., help="Robot kind (see `rac plugins`)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Folder for one PNG per view (<view>.png)."),
+    variant: Path | None = typer.Option(None, help="YAML robot variant (colour, link_scale)."),
+    scene: Path | None = typer.Option(None, help="YAML scene config whose cameras are the views (default: front and side)."),
+    scale: int = typer.Option(6, min=1, help="Nearest-neighbour upscaling of the PNGs."),
+) -> None:
+    """Render a robot at home: torch mask over MuJoCo's image and segmentation outline; the IoU per view."""
+    _use_threads()
+    from rac_core.robot.show import show_robot
+    from rac_core.sim.scene import SceneConfig
+    from rac_core.validation import load_model_file
+    from rac_core.yaml_files import read_yaml_mapping
+
+    scene_config = load_model_file(SceneConfig, scene, "scene config") if scene else None
+    variant_fields = read_yaml_mapping(variant, "robot variant", allow_empty=False) if variant else None
+    for report in show_robot(kind, out, variant_fields, scene_config, scale):
+        console.print(report.describe(), soft_wrap=True)
 

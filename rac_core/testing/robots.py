@@ -51,20 +51,43 @@ class PinocchioReference:
             q[self.model.joints[self.model.getJointId(name)].idx_q] = value
         return q
 
+    def link_frame_id(self, link: str) -> int:
+        """Index of URDF link ``link``'s BODY frame.
+
+        Pinocchio also makes a frame per joint; asking by name alone fails ("Several frames match
+        the filter") where a joint and a link share a name, which URDFs allow.
+
+        Raises:
+            KeyError: the URDF has no link ``link`` (pinocchio would return an out-of-range index).
+        """
+        pin = self._pin
+        if not self.model.existFrame(link, pin.FrameType.BODY):
+            links = [f.name for f in self.model.frames if f.type == pin.FrameType.BODY]
+            raise KeyError(f"no link {link!r} in the URDF; its links: {links}")
+        return self.model.getFrameId(link, pin.FrameType.BODY)
+
     def frame(self, q: np.ndarray, name: str) -> np.ndarray:
-        """[4, 4] world pose of frame ``name``."""
+        """[4, 4] world pose of link ``name``."""
         self._pin.framesForwardKinematics(self.model, self.data, q)
-        return (self.base * self.data.oMf[self.model.getFrameId(name)]).homogeneous
+        return (self.base * self.data.oMf[self.link_frame_id(name)]).homogeneous
 
     def all_frames(self, q: np.ndarray) -> dict[str, np.ndarray]:
-        """Every frame's [4, 4] world pose."""
+        """Every frame's [4, 4] world pose; where a joint and a link share a name, the link's."""
         self._pin.framesForwardKinematics(self.model, self.data, q)
-        return {f.name: (self.base * self.data.oMf[i]).homogeneous for i, f in enumerate(self.model.frames)}
+        poses = {f.name: (self.base * self.data.oMf[i]).homogeneous for i, f in enumerate(self.model.frames)}
+        poses.update({name: self.frame(q, name) for name in self._shared_names()})
+        return poses
+
+    def _shared_names(self) -> set[str]:
+        """Names that a link's BODY frame shares with another frame."""
+        body = self._pin.FrameType.BODY
+        links = {f.name for f in self.model.frames if f.type == body}
+        return {f.name for f in self.model.frames if f.type != body and f.name in links}
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """[6, J] world-frame Jacobian of the ee link (linear rows first)."""
         pin = self._pin
-        frame = self.model.getFrameId(self.spec.ee_link)
+        frame = self.link_frame_id(self.spec.ee_link)
         jac = pin.computeFrameJacobian(self.model, self.data, q, frame, pin.LOCAL_WORLD_ALIGNED)
         cols = [self.model.joints[self.model.getJointId(n)].idx_v for n in self.spec.arm_joints]
         rb = self.base.rotation
@@ -91,6 +114,17 @@ def mask_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(union > 0, inter / np.maximum(union, 1), 1.0)
 
 
+def _listed(lines: list[str], limit: int = 10) -> str:
+    """The first ``limit`` of ``lines``, indented one per line, and how many more were left out."""
+    shown = "".join(f"\n  {line}" for line in lines[:limit])
+    return shown + (f"\n  ... and {len(lines) - limit} more" if len(lines) > limit else "")
+
+
+def _xyzyaw(p: np.ndarray) -> str:
+    """``(x, y, z, yaw)`` or ``(x, y, z)`` of one pose row, metres and radians."""
+    return "(" + ", ".join(f"{v:+.3f}" for v in p) + ")"
+
+
 class RobotContract(ComponentContract):
     """Checks for a robot kind built on :class:`rac_core.robot.arm.ArmRobot` (a RobotSpec).
 
@@ -109,6 +143,46 @@ class RobotContract(ComponentContract):
         assert isinstance(built, ArmRobot), f"{cls.kind!r} should build an ArmRobot, got {type(built).__name__}"
         return built.spec
 
+    def test_resets_never_move_the_object(self, built: ArmRobot, spec: RobotSpec) -> None:
+        """Push (20 seeds) and pick-and-place (5 seeds) resets start the robot clear of the object: it
+        stays within 1 mm of the instance's start, and that start and the goal are the same for
+        every robot (they only depend on the seed)."""
+        from rac_core.sim.env import TabletopEnv
+        from rac_core.sim.tasks import PickPlaceTask, PushTask
+
+        def moved(env: TabletopEnv, start: np.ndarray, observed: np.ndarray) -> float:
+            half = env.scene.config.objects[0].half_height
+            return float(np.linalg.norm(observed[0, :3] - np.array([start[0], start[1], half])))
+
+        push, pick = PushTask(), PickPlaceTask()
+        reference = PushTask().sample(0, push_height=0.0)  # what any robot's instance of seed 0 holds
+        instance = push.sample(0, spec.push_height)
+        np.testing.assert_array_equal(instance.object_start, reference.object_start)
+        np.testing.assert_array_equal(instance.object_goal, reference.object_goal)
+        moves: dict[str, float] = {}
+        for task, scene, seeds in ((push, push.scene(), range(20)), (pick, pick.scene(), range(5))):
+            env = TabletopEnv(spec, scene, built.variant)
+            try:
+                for seed in seeds:
+                    inst = push.sample(seed, spec.push_height) if task is push else pick.sample(seed)
+                    moves[f"{task.name} seed {seed}"] = moved(env, inst.object_start, task.reset(env, inst).object_poses)
+            finally:
+                env.close()
+        bad = {k: v for k, v in moves.items() if v > 1e-3}
+        assert not bad, f"{spec.name}: resets moved the object (> 1 mm): " + ", ".join(f"{k}: {v * 1000:.1f} mm" for k, v in bad.items())
+
+    def test_arm_reaches_its_commanded_targets(self, built: ArmRobot, spec: RobotSpec) -> None:
+        """20 random 5-D actions in the simulator: the end effector ends within 2 mm (median) and
+        0.02 rad of yaw of each commanded target (weak gains or joint friction would show here)."""
+        from rac_core.testing.tracking import tracking_errors
+
+        errors = tracking_errors(spec, built.variant, actions=20)
+        position, yaw = float(np.median(errors.position_mm)), float(np.median(errors.yaw_rad))
+        assert position <= 2.0 and yaw <= 0.02, (
+            f"{spec.name}: the arm misses its targets by {position:.1f} mm and {yaw:.3f} rad (median; need <= 2 mm, "
+            f"0.02 rad); worst: {errors.worst()}"
+        )
+
     def test_dof(self, built: ArmRobot, spec: RobotSpec) -> None:
         assert built.dof == spec.dof == self.expected_dof
 
@@ -119,6 +193,7 @@ class RobotContract(ComponentContract):
         poses = kin.ee_pose(q).numpy()
         for i in range(len(q)):
             expected = reference.frame(reference.q(q[i].numpy(), {}), spec.ee_link)
+            expected[:3, 3] += expected[:3, :3] @ np.asarray(spec.ee_offset)  # the tool point
             np.testing.assert_allclose(poses[i, :3, 3], expected[:3, 3], atol=1e-6)
             rotation_error = np.linalg.norm(reference._pin.log3(poses[i, :3, :3].T @ expected[:3, :3]))
             assert rotation_error < 1e-6
@@ -130,7 +205,16 @@ class RobotContract(ComponentContract):
         yaw = np.resize(np.linspace(*spec.yaw_limits, 5), len(grid))
         target = torch.from_numpy(np.c_[grid, yaw])
         result = solve_ik(kin, target, kin.home[None].expand(len(target), -1).clone())
-        assert result.converged.double().mean() >= 0.99, f"only {result.converged.double().mean():.1%} of the workspace grid reachable"
+        missed = np.flatnonzero(~result.converged.numpy())
+        lines = [
+            f"(x, y, z, yaw) = {_xyzyaw(target[i].numpy())}: position error {1e3 * result.position_error[i]:.1f} mm, "
+            f"orientation error {result.orientation_error[i]:.4f} rad"
+            for i in missed
+        ]
+        assert result.converged.double().mean() >= 0.99, (
+            f"only {result.converged.double().mean():.1%} of the workspace grid reachable pointing down (need 99%): "
+            f"{len(missed)} of {len(target)} points unreachable{_listed(lines)}"
+        )
 
     def test_ik_round_trip(self, spec: RobotSpec) -> None:
         kin = Kinematics.from_spec(spec)
@@ -141,9 +225,23 @@ class RobotContract(ComponentContract):
         target = torch.cat([xyz, yaw], 1)
         result = solve_ik(kin, target, kin.home[None].expand(len(target), -1).clone())
         reached = kin.ee_xyzyaw(result.q)
-        ok = (reached[:, :3] - target[:, :3]).norm(dim=1) < 1e-3
-        assert ok.double().mean() >= 0.99
-        assert bool(((result.q >= kin.lower - 1e-9) & (result.q <= kin.upper + 1e-9)).all()), "IK left the joint limits"
+        error = (reached[:, :3] - target[:, :3]).norm(dim=1)
+        ok = error < 1e-3
+        worst = [
+            f"target (x, y, z, yaw) {_xyzyaw(target[i].numpy())}: reached (x, y, z) {_xyzyaw(reached[i, :3].numpy())}, "
+            f"{1e3 * error[i]:.1f} mm off"
+            for i in error.argsort(descending=True)[: int((~ok).sum())].tolist()
+        ]
+        assert ok.double().mean() >= 0.99, (
+            f"IK missed {int((~ok).sum())} of {len(target)} targets by 1 mm or more (at most 1% may miss); worst:{_listed(worst)}"
+        )
+        within = (result.q >= kin.lower - 1e-9) & (result.q <= kin.upper + 1e-9)  # NaN is outside
+        outside = (~within).nonzero().tolist()
+        beyond = [
+            f"target {i}, joint {spec.arm_joints[j]}: {result.q[i, j]:.6f} outside [{kin.lower[j]:.6f}, {kin.upper[j]:.6f}]"
+            for i, j in outside
+        ]
+        assert not outside, f"IK left the joint limits in {len(outside)} joint value(s):{_listed(beyond)}"
 
     def test_torch_masks_match_mujoco(self, spec: RobotSpec, built: ArmRobot) -> None:
         from rac_core.robot.masks import MujocoMaskRenderer
@@ -184,10 +282,21 @@ class RobotContract(ComponentContract):
         state = built.state_from_joints(torch.tensor(spec.home), torch.tensor(0.0))
         actions = torch.full((4, 3, 2), 0.2)  # far beyond the workspace: must clip
         rollout = built.rollout(state, actions, cameras)
-        assert rollout.masks.shape == (4, 3, 2, 48, 64)
-        assert rollout.ee_pose.shape == (4, 3, 4) and rollout.ee_state.shape == (4, 3, 5)
-        assert torch.allclose(rollout.ee_pose[:, -1, :2], torch.tensor(spec.workspace.high[:2]).float(), atol=2e-3)
-        assert bool(rollout.reachable.all())
+        shapes = {"masks": (4, 3, 2, 48, 64), "ee_pose": (4, 3, 4), "ee_state": (4, 3, 5)}
+        for name, expected in shapes.items():
+            got = tuple(getattr(rollout, name).shape)
+            assert got == expected, f"rollout.{name} has shape {list(got)}, expected {list(expected)} ([B, T, ...] for 4 x 3 actions)"
+        corner = torch.tensor(spec.workspace.high[:2]).float()
+        final = rollout.ee_pose[:, -1, :2]
+        assert torch.allclose(final, corner, atol=2e-3), (
+            f"actions beyond the workspace should stop the ee at its corner (x, y) = {_xyzyaw(corner.numpy())} "
+            f"within 2 mm; the final (x, y) of the 4 candidates: {', '.join(_xyzyaw(p) for p in final.numpy())}"
+        )
+        unreachable = (~rollout.reachable).nonzero().tolist()
+        assert bool(rollout.reachable.all()), (
+            f"IK did not reach the clipped targets at [b, t] = {unreachable} "
+            f"(ee (x, y, z, yaw) there: {', '.join(_xyzyaw(rollout.ee_pose[b, t].numpy()) for b, t in unreachable[:5])})"
+        )
 
     def test_bad_input_is_rejected(self, built: ArmRobot, spec: RobotSpec) -> None:
         state = built.state_from_joints(torch.tensor(spec.home), torch.tensor(0.0))

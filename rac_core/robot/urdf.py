@@ -64,6 +64,7 @@ def mujoco_urdf(spec: RobotSpec, variant: RobotVariant | None = None) -> str:
         Same as :func:`load_urdf`.
     """
     root = _parse(spec, variant)
+    _check_rendered_geometry(root, spec)
     for link in root.iter("link"):
         for visual in link.findall("visual"):
             link.remove(visual)
@@ -74,6 +75,40 @@ def mujoco_urdf(spec: RobotSpec, variant: RobotVariant | None = None) -> str:
         root.remove(old)
     ET.SubElement(ET.SubElement(root, "mujoco"), "compiler", _MUJOCO_COMPILER)
     return ET.tostring(root, encoding="unicode")
+
+
+_MUJOCO_MESHES = (".stl", ".obj", ".msh")  # mesh formats MuJoCo compiles
+
+
+def _check_rendered_geometry(root: ET.Element, spec: RobotSpec) -> None:
+    """Refuse what would render wrongly without a word: collision geometry is what MuJoCo renders
+    and the masks show, so a link with a visual but no collision element would vanish from images
+    and masks alike (and the mask contract could not notice), and a collision mesh MuJoCo cannot
+    read (DAE) would fail deep inside its compiler.
+
+    Raises:
+        ValueError: naming the links and files.
+    """
+    invisible = [link.get("name", "") for link in root.iter("link") if link.findall("visual") and not link.findall("collision")]
+    if invisible:
+        raise ValueError(
+            f"robot {spec.name!r}: links {invisible} of {spec.urdf} have <visual> but no <collision> geometry; "
+            "rac renders collision geometry (images and masks), so they would be invisible. Give each a "
+            "<collision> element (an STL or OBJ mesh, or primitives)"
+        )
+    unreadable = [
+        (link.get("name", ""), mesh.get("filename", ""))
+        for link in root.iter("link")
+        for collision in link.findall("collision")
+        for mesh in collision.iter("mesh")
+        if not mesh.get("filename", "").lower().endswith(_MUJOCO_MESHES)
+    ]
+    if unreadable:
+        listed = ", ".join(f"{link}: {Path(f).name}" for link, f in unreadable)
+        raise ValueError(
+            f"robot {spec.name!r}: collision meshes MuJoCo cannot read ({listed}); convert them to STL or OBJ "
+            f"(supported: {', '.join(_MUJOCO_MESHES)})"
+        )
 
 
 def _drop_arm_dynamics(root: ET.Element, spec: RobotSpec) -> None:

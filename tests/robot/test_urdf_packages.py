@@ -42,3 +42,22 @@ def test_an_unresolvable_package_names_the_uri_and_the_remedy(tmp_path: Path) ->
     spec = replace(registered_spec("ur5")[0], urdf=urdf)
     with pytest.raises(FileNotFoundError, match=r"package://elsewhere/.*no folder 'elsewhere' above the URDF"):
         load_urdf(spec)
+
+
+def test_geometry_that_would_vanish_from_images_is_an_error(tmp_path: Path) -> None:
+    """A link with a visual but no collision element, or a DAE collision mesh, is refused by name
+    instead of rendering without it."""
+    from rac_core.robot.urdf import mujoco_urdf
+
+    urdf = shipped_ur5(tmp_path, "my_ur5_description")
+    text = urdf.read_text()
+    start = text.index("<collision>", text.index('<link name="forearm_link"'))
+    end = text.index("</collision>", start) + len("</collision>")
+    urdf.write_text(text[:start] + text[end:])
+    spec = replace(registered_spec("ur5")[0], urdf=urdf)
+    with pytest.raises(ValueError, match=r"links \['forearm_link'\] .* have <visual> but no <collision>"):
+        mujoco_urdf(spec)
+    dae = text.replace("collision/forearm.stl", "visual/forearm.dae")
+    urdf.write_text(dae)
+    with pytest.raises(ValueError, match=r"collision meshes MuJoCo cannot read \(forearm_link: forearm.dae\)"):
+        mujoco_urdf(spec)

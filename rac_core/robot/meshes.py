@@ -1,4 +1,4 @@
-"""Rendering-resolution robot meshes: dense STL files decimated once and cached.
+"""Rendering-resolution robot meshes: DAE files converted to STL, dense STL files decimated, once and cached.
 
 Some URDFs ship scanned or CAD-exported meshes with hundreds of thousands of triangles (the SO-101
 has 322k), which makes software rendering at 64 x 48 cost ~150 ms per frame for no visible gain.
@@ -18,7 +18,7 @@ import numpy as np
 
 from rac_core.io import atomic_write_bytes
 
-__all__ = ["MAX_RENDER_FACES", "CLUSTER_CELL", "cache_dir", "read_stl", "cluster_vertices", "render_mesh"]
+__all__ = ["MAX_RENDER_FACES", "CLUSTER_CELL", "CONVERTED", "cache_dir", "read_stl", "cluster_vertices", "converted_mesh", "render_mesh"]
 
 MAX_RENDER_FACES = 2000  # meshes with more triangles are simplified
 CLUSTER_CELL = 0.005  # metres; about one pixel of the 64 x 48 views at the robot
@@ -82,9 +82,40 @@ def cluster_vertices(vertices: np.ndarray, faces: np.ndarray, cell: float) -> tu
     return merged, tri[np.sort(first)]
 
 
+CONVERTED = (".dae",)
+"""Mesh formats MuJoCo cannot read, converted to STL through trimesh (COLLADA via pycollada)."""
+
+
+def converted_mesh(path: Path) -> Path:
+    """``path`` as a binary STL MuJoCo reads: the file itself for STL and OBJ, else a cached
+    conversion (scaled to metres by the file's own unit), keyed by the file's content.
+
+    Raises:
+        ValueError: the file cannot be read as a triangle mesh (naming it and why).
+    """
+    if path.suffix.lower() not in CONVERTED:
+        return path
+    data = path.read_bytes()
+    out = cache_dir() / "meshes" / f"{path.stem}-{hashlib.sha1(data).hexdigest()[:16]}.stl"
+    if out.is_file():
+        return out
+    import trimesh
+
+    try:
+        mesh = trimesh.load(path, force="mesh")
+    except Exception as exc:  # noqa: BLE001 - any parser failure means the same: this file is unusable
+        raise ValueError(f"cannot read mesh {path}: {type(exc).__name__}: {exc}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ValueError(f"cannot read mesh {path}: it holds no triangles")
+    _write_stl(out, np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces))
+    return out
+
+
 def render_mesh(path: Path, max_faces: int = MAX_RENDER_FACES, cell: float = CLUSTER_CELL) -> Path:
-    """``path`` itself if it has at most ``max_faces`` triangles (or is not an STL), else a cached
-    copy simplified by :func:`cluster_vertices`."""
+    """The mesh MuJoCo renders for ``path``: converted to STL if MuJoCo cannot read its format
+    (:func:`converted_mesh`), and if it has more than ``max_faces`` triangles, a cached copy simplified
+    by :func:`cluster_vertices`. OBJ files are returned as they are."""
+    path = converted_mesh(path)
     if path.suffix.lower() != ".stl":
         return path
     data = path.read_bytes()

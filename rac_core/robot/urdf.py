@@ -4,9 +4,10 @@ Two flavours of the same robot:
 
 * :func:`load_urdf` — the full URDF (visual and collision elements kept) for kinematics libraries,
   which ignore geometry but need every link and joint.
-* :func:`mujoco_urdf` — the URDF MuJoCo compiles: ``<visual>`` elements (DAE meshes MuJoCo cannot
-  read) are dropped, so the STL/primitive collision geometry is what MuJoCo renders and what the
-  robot masks show; the arm joints' ``<dynamics>`` (damping, friction) are dropped, since the arm is
+* :func:`mujoco_urdf` — the URDF MuJoCo compiles: collision geometry is what MuJoCo renders and
+  what the robot masks show, so ``<visual>`` elements are dropped, except on a link that has no
+  collision element, whose visuals become its collision geometry; DAE meshes are converted to STL;
+  the arm joints' ``<dynamics>`` (damping, friction) are dropped, since the arm is
   position-controlled; a ``<mujoco>`` compiler block keeps every link a separate body with absolute
   mesh paths.
 
@@ -57,58 +58,47 @@ def load_urdf(spec: RobotSpec, variant: RobotVariant | None = None) -> str:
 
 
 def mujoco_urdf(spec: RobotSpec, variant: RobotVariant | None = None) -> str:
-    """URDF text of ``spec`` ready for ``mujoco.MjSpec.from_string``: visuals dropped, collision
-    geometry kept as the rendered geometry, ``variant`` scaling applied, MuJoCo compiler block added.
+    """URDF text of ``spec`` ready for ``mujoco.MjSpec.from_string``: collision geometry as the
+    rendered geometry (see the module docs), ``variant`` scaling applied, MuJoCo compiler block added.
 
     Raises:
         Same as :func:`load_urdf`.
     """
     root = _parse(spec, variant)
-    _check_rendered_geometry(root, spec)
-    for link in root.iter("link"):
-        for visual in link.findall("visual"):
-            link.remove(visual)
+    _keep_rendered_geometry(root, spec)
     _drop_arm_dynamics(root, spec)
-    for mesh in root.iter("mesh"):  # dense scans render slowly and look the same at 64 x 48
-        mesh.set("filename", str(render_mesh(Path(mesh.get("filename", "")))))
     for old in root.findall("mujoco"):
         root.remove(old)
     ET.SubElement(ET.SubElement(root, "mujoco"), "compiler", _MUJOCO_COMPILER)
     return ET.tostring(root, encoding="unicode")
 
 
-_MUJOCO_MESHES = (".stl", ".obj", ".msh")  # mesh formats MuJoCo compiles
+def _keep_rendered_geometry(root: ET.Element, spec: RobotSpec) -> None:
+    """Make each link's collision geometry what MuJoCo renders and the masks show.
 
-
-def _check_rendered_geometry(root: ET.Element, spec: RobotSpec) -> None:
-    """Refuse what would render wrongly without a word: collision geometry is what MuJoCo renders
-    and the masks show, so a link with a visual but no collision element would vanish from images
-    and masks alike (and the mask contract could not notice), and a collision mesh MuJoCo cannot
-    read (DAE) would fail deep inside its compiler.
+    A link with a visual but no collision element gets its visuals as collision geometry (it would
+    otherwise vanish from images and masks alike, and the mask contract could not notice); the other
+    visuals are dropped. Meshes are converted to STL where MuJoCo cannot read them (DAE) and
+    simplified where dense (:func:`rac_core.robot.meshes.render_mesh`).
 
     Raises:
-        ValueError: naming the links and files.
+        ValueError: a mesh cannot be read, naming the link and the file.
     """
-    invisible = [link.get("name", "") for link in root.iter("link") if link.findall("visual") and not link.findall("collision")]
-    if invisible:
-        raise ValueError(
-            f"robot {spec.name!r}: links {invisible} of {spec.urdf} have <visual> but no <collision> geometry; "
-            "rac renders collision geometry (images and masks), so they would be invisible. Give each a "
-            "<collision> element (an STL or OBJ mesh, or primitives)"
-        )
-    unreadable = [
-        (link.get("name", ""), mesh.get("filename", ""))
-        for link in root.iter("link")
-        for collision in link.findall("collision")
-        for mesh in collision.iter("mesh")
-        if not mesh.get("filename", "").lower().endswith(_MUJOCO_MESHES)
-    ]
-    if unreadable:
-        listed = ", ".join(f"{link}: {Path(f).name}" for link, f in unreadable)
-        raise ValueError(
-            f"robot {spec.name!r}: collision meshes MuJoCo cannot read ({listed}); convert them to STL or OBJ "
-            f"(supported: {', '.join(_MUJOCO_MESHES)})"
-        )
+    for link in root.iter("link"):
+        visuals, collisions = link.findall("visual"), link.findall("collision")
+        for visual in visuals:
+            if collisions:
+                link.remove(visual)
+            else:
+                visual.tag = "collision"
+                for material in visual.findall("material"):
+                    visual.remove(material)
+        for element in link.findall("collision"):
+            for mesh in element.iter("mesh"):
+                try:
+                    mesh.set("filename", str(render_mesh(Path(mesh.get("filename", "")))))
+                except ValueError as exc:
+                    raise ValueError(f"robot {spec.name!r}, link {link.get('name')!r}: {exc}") from None
 
 
 def _drop_arm_dynamics(root: ET.Element, spec: RobotSpec) -> None:

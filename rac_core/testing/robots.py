@@ -183,6 +183,22 @@ class RobotContract(ComponentContract):
             f"0.02 rad); worst: {errors.worst()}"
         )
 
+    def test_every_link_with_geometry_renders(self, built: ArmRobot, spec: RobotSpec) -> None:
+        """Every URDF link with a visual or collision element has triangles in MuJoCo's model and
+        surface points in the torch mask renderer: a link dropped by both would still pass the IoU check."""
+        import xml.etree.ElementTree as ET
+
+        from rac_core.robot.mask_renderer import TorchMaskRenderer, link_triangles
+
+        root = ET.fromstring(load_urdf(spec))
+        shaped = [link.get("name", "") for link in root.iter("link") if link.find("visual") is not None or link.find("collision") is not None]
+        triangles = link_triangles(spec, built.variant)
+        missing = [name for name in shaped if len(triangles.get(name, ())) == 0]
+        assert not missing, f"{spec.name}: links with geometry in the URDF that MuJoCo does not render: {missing}"
+        renderer = TorchMaskRenderer(spec, contract_cameras()[:1], built.variant)
+        unsampled = [name for name in shaped if name not in renderer.link_names]
+        assert not unsampled, f"{spec.name}: links the torch mask renderer has no surface points for: {unsampled}"
+
     def test_dof(self, built: ArmRobot, spec: RobotSpec) -> None:
         assert built.dof == spec.dof == self.expected_dof
 

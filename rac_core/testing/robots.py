@@ -45,10 +45,17 @@ class PinocchioReference:
         self.base = pin.SE3(rpy_matrix((0.0, 0.0, spec.base_yaw)), np.array(spec.base_position, dtype=np.float64))
 
     def q(self, q_arm: np.ndarray, q_gripper: dict[str, float]) -> np.ndarray:
-        """Pinocchio configuration for arm joints ``[J]`` and named gripper joint values."""
+        """Pinocchio configuration for arm joints ``[J]`` and named gripper joint values.
+
+        Pinocchio stores a continuous (unbounded revolute) joint as (cos, sin), two coordinates.
+        """
         q = self._pin.neutral(self.model)
         for name, value in [*zip(self.spec.arm_joints, q_arm), *q_gripper.items()]:
-            q[self.model.joints[self.model.getJointId(name)].idx_q] = value
+            joint = self.model.joints[self.model.getJointId(name)]
+            if joint.nq == 2:
+                q[joint.idx_q : joint.idx_q + 2] = math.cos(value), math.sin(value)
+            else:
+                q[joint.idx_q] = value
         return q
 
     def link_frame_id(self, link: str) -> int:

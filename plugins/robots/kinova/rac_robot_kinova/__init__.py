@@ -1,0 +1,31 @@
+"""Kinova Jaco 2 (j2s6s200): 6-DoF arm with a fixed two-finger hand, described by DAE meshes only.
+
+It exercises two paths a newcomer's robot often needs: its meshes are COLLADA (converted to STL for
+MuJoCo and the masks, see :mod:`rac_core.robot.meshes`), and its tool point lies 16 cm beyond the
+last link's origin, set with ``ee_offset`` on ``j2s6s200_link_6`` rather than through the URDF's
+rotated ``j2s6s200_end_effector`` frame. The fingers are fixed joints in this URDF, so the arm has no
+gripper to command.
+"""
+
+from rac_core import Register, hookimpl
+from rac_core.robot.arm import register_arm
+from rac_core.robot.spec import RobotSpec, Workspace, example_robot_data_dir
+
+SPEC = RobotSpec(
+    name="kinova",
+    urdf=example_robot_data_dir() / "kinova_description/robots/kinova.urdf",
+    ee_link="j2s6s200_link_6",
+    ee_offset=(0.0, 0.0, -0.16),  # the hand's tool point, along the last link's -z
+    arm_joints=tuple(f"j2s6s200_joint_{i}" for i in range(1, 7)),
+    home=(1.5512, 2.4836, 4.6961, 0.0, 2.2124, -0.0196),  # tool 15 cm above the workspace centre
+    base_position=(-0.5, 0.0, 0.0),
+    workspace=Workspace(low=(-0.09, -0.09, 0.015), high=(0.09, 0.09, 0.15)),
+    ee_down_rpy=(0.0, 0.0, 0.0),  # the last link's z points up when the hand points down
+    push_height=0.02,
+    description="Kinova Jaco 2 j2s6s200 6-DoF arm (example-robot-data kinova.urdf, DAE meshes)",
+)
+
+
+@hookimpl
+def rac_register_robots(register: Register) -> None:
+    register_arm(register, SPEC)

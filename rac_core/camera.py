@@ -56,7 +56,7 @@ from typing import TYPE_CHECKING, Any, Mapping, NamedTuple, TypeVar
 import numpy as np
 import torch
 
-from rac_core.io import atomic_write_text
+from rac_core.io import TextFileError, atomic_write_text, read_small_text
 
 if TYPE_CHECKING:  # mujoco is imported lazily: importing it fixes the GL backend (MUJOCO_GL) for the process.
     import mujoco
@@ -396,24 +396,10 @@ class Camera:
 def read_json(path: str | Path) -> Any:
     """Parse a JSON file of at most :data:`JSON_MAX_BYTES`; raise :class:`CameraFileError` naming the
     file when it is missing, not a regular file, too large or malformed."""
-    path = Path(path)
-    if path.is_dir():
-        raise CameraFileError(f"{path}: is a directory, not a file")
-    if path.exists() and not path.is_file():  # a device or pipe could be endless
-        raise CameraFileError(f"{path}: is not a regular file")
     try:
-        with path.open("rb") as f:
-            data = f.read(JSON_MAX_BYTES + 1)
-    except FileNotFoundError:
-        raise CameraFileError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise CameraFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    if len(data) > JSON_MAX_BYTES:
-        raise CameraFileError(f"{path}: larger than the limit of {JSON_MAX_BYTES:,} bytes for a camera or calibration file")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise CameraFileError(f"{path}: not UTF-8 text: byte 0x{data[exc.start]:02x} at offset {exc.start} cannot be decoded") from None
+        text = read_small_text(path, JSON_MAX_BYTES)
+    except (FileNotFoundError, TextFileError) as exc:
+        raise CameraFileError(str(exc)) from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:

@@ -396,12 +396,7 @@ def control_command(
     """Run closed-loop visual MPC episodes in the MuJoCo tabletop (resumes finished episodes)."""
     _use_threads()
     import rac_core
-    from rac_core.control.episodes import (
-        environment_for,
-        make_task,
-        run_episodes,
-        summarise,
-    )
+    from rac_core.control.episodes import environment_for, make_task, run_episodes, summarise
 
     controller = rac_core.build(config)
     chosen = make_task(task)

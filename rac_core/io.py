@@ -1,4 +1,5 @@
-"""Atomic file writes (a reader sees the old file or the new one, never half of one) and GIF encoding."""
+"""Atomic file writes (a reader sees the old file or the new one, never half of one), bounded reads
+of small text files, and GIF encoding."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from typing import TYPE_CHECKING, Iterator
 if TYPE_CHECKING:
     import numpy as np
 
-__all__ = ["atomic_path", "atomic_write_text", "atomic_write_bytes", "encode_gif"]
+__all__ = ["atomic_path", "atomic_write_text", "atomic_write_bytes", "read_small_text", "TextFileError", "encode_gif"]
 
 
 @contextmanager
@@ -89,6 +90,50 @@ def _current_umask() -> int:
     mask = _umask_from_proc()
     return _UMASK_AT_IMPORT if mask is None else mask
 
+
+
+class TextFileError(ValueError):
+    """A small text file cannot be read; ``problem`` says why without naming the file
+    (e.g. ``"is a directory, not a file"``), so callers phrase the message their way."""
+
+    def __init__(self, path: Path, problem: str) -> None:
+        self.path, self.problem = path, problem
+        super().__init__(f"{path}: {problem}")
+
+
+def read_small_text(path: str | Path, max_bytes: int) -> str:
+    """The UTF-8 text of a regular file of at most ``max_bytes`` bytes (settings, camera files).
+
+    Raises:
+        FileNotFoundError: no such file.
+        TextFileError: a directory, a device or pipe (could be endless), unreadable, over
+            ``max_bytes`` (read bounded even if the file grows meanwhile), or not UTF-8 (the byte,
+            its offset and line are named).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file")
+    if path.is_dir():
+        raise TextFileError(path, "is a directory, not a file")
+    if not path.is_file():
+        raise TextFileError(path, "is not a regular file")
+    try:
+        size = path.stat().st_size
+        if size <= max_bytes:
+            with path.open("rb") as f:
+                data = f.read(max_bytes + 1)
+            size = max(size, len(data))
+    except OSError as exc:
+        raise TextFileError(path, f"cannot be read: {exc.strerror or exc}") from None
+    if size > max_bytes:
+        raise TextFileError(path, f"is {size:,} bytes, over the limit of {max_bytes:,} bytes")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise TextFileError(
+            path, f"is not UTF-8 text: byte 0x{data[exc.start]:02x} at offset {exc.start} (line {line}) cannot be decoded"
+        ) from None
 
 
 def encode_gif(frames: np.ndarray, fps: float) -> bytes:

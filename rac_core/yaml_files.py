@@ -80,29 +80,14 @@ def read_yaml_mapping(path: str | Path, what: str, allow_empty: bool = True) -> 
 
 def _read_config_text(path: Path, what: str) -> str:
     """The UTF-8 text of a regular file of at most :data:`YAML_MAX_BYTES` bytes."""
-    if not path.exists():
-        raise FileNotFoundError(f"{what} not found: {path}")
-    if path.is_dir():
-        raise YAMLFileError(path, f"the {what} is a directory, not a file")
-    if not path.is_file():  # a device or pipe could be endless
-        raise YAMLFileError(path, f"the {what} is not a regular file")
+    from rac_core.io import TextFileError, read_small_text
+
     try:
-        size = path.stat().st_size
-        if size <= YAML_MAX_BYTES:
-            with path.open("rb") as f:
-                data = f.read(YAML_MAX_BYTES + 1)  # bounded even if the file grows meanwhile
-            size = max(size, len(data))
-    except OSError as exc:
-        raise YAMLFileError(path, f"cannot read the {what}: {exc.strerror or exc}") from None
-    if size > YAML_MAX_BYTES:
-        raise YAMLFileError(path, f"the {what} is {size:,} bytes, over the limit of {YAML_MAX_BYTES:,} bytes for a YAML file")
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line = data.count(b"\n", 0, exc.start) + 1
-        raise YAMLFileError(
-            path, f"the {what} is not UTF-8 text: byte 0x{data[exc.start]:02x} at offset {exc.start} (line {line}) cannot be decoded"
-        ) from None
+        return read_small_text(path, YAML_MAX_BYTES)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{what} not found: {path}") from None
+    except TextFileError as exc:
+        raise YAMLFileError(path, f"the {what} {exc.problem}") from None
 
 
 def _parse_yaml(text: str, path: Path) -> Any:

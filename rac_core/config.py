@@ -35,16 +35,7 @@ from pydantic import (
 
 from rac_core.camera import Camera
 from rac_core.registry import COMPONENTS, ComponentConfig, Registry
-from rac_core.validation import (
-    QUOTE_CHARS,
-    ConfigError,
-    Device,
-    Finite,
-    Seed,
-    quote,
-    unique_names,
-    validation_problems,
-)
+from rac_core.validation import QUOTE_CHARS, ConfigError, Device, Finite, Seed, quote, unique_names, validation_problems
 from rac_core.yaml_files import YAMLFileError, read_yaml_mapping
 
 __all__ = [

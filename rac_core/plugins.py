@@ -34,15 +34,7 @@ from typing import Any, Callable, Literal
 import pluggy
 
 from rac_core import builtins, hookspecs
-from rac_core.registry import (
-    BuildContext,
-    Component,
-    ComponentConfig,
-    KindConflict,
-    Registration,
-    Registry,
-    RegistryError,
-)
+from rac_core.registry import BuildContext, Component, ComponentConfig, KindConflict, Registration, Registry, RegistryError
 
 __all__ = [
     "ENTRY_POINT_GROUP",

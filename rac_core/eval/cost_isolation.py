@@ -33,13 +33,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from rac_core.config import CameraConfig, CameraList, ConfigError, load_config
 from rac_core.io import atomic_write_bytes, atomic_write_text
-from rac_core.validation import (
-    Device,
-    PositiveFinite,
-    Seed,
-    load_model_file,
-    quote,
-)
+from rac_core.validation import Device, PositiveFinite, Seed, load_model_file, quote
 
 __all__ = ["CostIsolationConfig", "check_controllers", "controller_config", "load_study_config", "run_cost_isolation", "write_report"]
 

@@ -25,28 +25,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import (
-    BaseModel,
-    ConfigDict,
-    Field,
-    ValidationError,
-    field_validator,
-    model_validator,
-)
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from rich.console import Console
 
 from rac_core.config import validate_component
 from rac_core.experiments.stages import Stage, StageRunner
 from rac_core.registry import Registry
 from rac_core.training.trainer import MAX_BATCH_SIZE, MAX_STEPS, TrainConfig
-from rac_core.validation import (
-    Device,
-    Finite,
-    PositiveFinite,
-    Seed,
-    quote,
-    validation_problems,
-)
+from rac_core.validation import Device, Finite, PositiveFinite, Seed, quote, validation_problems
 
 __all__ = [
     "CollectSettings",
@@ -670,10 +656,7 @@ def _collect_grasping(runner: StageRunner, config: TransferConfig, robot: str, c
     def collect_episodes(folder: Path) -> dict:
         from rac_core.data import collect
         from rac_core.robot.arm import registered_spec
-        from rac_core.sim.pick_place_data import (
-            PickPlaceEpisodes,
-            PickPlacePolicyConfig,
-        )
+        from rac_core.sim.pick_place_data import PickPlaceEpisodes, PickPlacePolicyConfig
         from rac_core.sim.scene import SceneConfig
 
         spec, _ = registered_spec(robot, None)

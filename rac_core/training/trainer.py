@@ -40,20 +40,8 @@ from rac_core.training.checkpoints import (
     restore_rng,
     save_checkpoint,
 )
-from rac_core.training.data import (
-    Batch,
-    EpochBatchSampler,
-    SampleInfo,
-    mix_datasets,
-    to_batch,
-)
-from rac_core.training.distributed import (
-    Replica,
-    gather_from_replicas,
-    join,
-    leave,
-    mean_over_replicas,
-)
+from rac_core.training.data import Batch, EpochBatchSampler, SampleInfo, mix_datasets, to_batch
+from rac_core.training.distributed import Replica, gather_from_replicas, join, leave, mean_over_replicas
 from rac_core.training.losses import image_l1, world_l1
 from rac_core.training.schedule import teacher_mask, teacher_probability
 from rac_core.training.visuals import image_grid, mask_frames

@@ -143,6 +143,9 @@ class RobotContract(ComponentContract):
     mask_configs: ClassVar[int] = 200
     ik_targets: ClassVar[int] = 500
     min_mask_iou: ClassVar[float] = 0.9
+    # A push start moves back by about the hand's depth along the push minus 3 cm; the shipped UR5's
+    # round flange and the Z1's wide jaws need up to 23 mm, a hand rotated a quarter turn 7-9 cm.
+    max_push_start_travel: ClassVar[float] = 0.035
 
     @pytest.fixture(scope="class")
     @classmethod
@@ -153,7 +156,8 @@ class RobotContract(ComponentContract):
     def test_resets_never_move_the_object(self, built: ArmRobot, spec: RobotSpec) -> None:
         """Push (20 seeds) and pick-and-place (5 seeds) resets start the robot clear of the object: it
         stays within 1 mm of the instance's start, and that start and the goal are the same for
-        every robot (they only depend on the seed)."""
+        every robot (they only depend on the seed). Push starts stay within
+        ``max_push_start_travel`` of the instance's nominal start."""
         from rac_core.sim.env import TabletopEnv
         from rac_core.sim.tasks import PickPlaceTask, PushTask
 
@@ -167,16 +171,27 @@ class RobotContract(ComponentContract):
         np.testing.assert_array_equal(instance.object_start, reference.object_start)
         np.testing.assert_array_equal(instance.object_goal, reference.object_goal)
         moves: dict[str, float] = {}
+        push_travel: dict[int, float] = {}
         for task, scene, seeds in ((push, push.scene(), range(20)), (pick, pick.scene(), range(5))):
             env = TabletopEnv(spec, scene, built.variant)
             try:
                 for seed in seeds:
                     inst = push.sample(seed, spec.push_height) if task is push else pick.sample(seed)
-                    moves[f"{task.name} seed {seed}"] = moved(env, inst.object_start, task.reset(env, inst).object_poses)
+                    obs = task.reset(env, inst)
+                    moves[f"{task.name} seed {seed}"] = moved(env, inst.object_start, obs.object_poses)
+                    if task is push:
+                        push_travel[seed] = float(np.linalg.norm(obs.ee_pose[:2] - inst.ee_start[:2]))
             finally:
                 env.close()
         bad = {k: v for k, v in moves.items() if v > 1e-3}
         assert not bad, f"{spec.name}: resets moved the object (> 1 mm): " + ", ".join(f"{k}: {v * 1000:.1f} mm" for k, v in bad.items())
+        far = {seed: v for seed, v in push_travel.items() if v > self.max_push_start_travel}
+        assert not far, (
+            f"{spec.name}: push starts moved back more than {self.max_push_start_travel * 1000:.0f} mm to clear the object "
+            + ", ".join(f"(seed {seed}: {v * 1000:.0f} mm)" for seed, v in far.items())
+            + "; the hand is deep along the push: check ee_down_rpy's yaw (at yaw 0 the hand should close along world x "
+            "and push along world y, its thin side)"
+        )
 
     def test_arm_reaches_its_commanded_targets(self, built: ArmRobot, spec: RobotSpec) -> None:
         """20 random 5-D actions in the simulator: the end effector ends within 2 mm (median) and

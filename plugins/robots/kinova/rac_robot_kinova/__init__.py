@@ -17,10 +17,10 @@ SPEC = RobotSpec(
     ee_link="j2s6s200_link_6",
     ee_offset=(0.0, 0.0, -0.16),  # the hand's tool point, along the last link's -z
     arm_joints=tuple(f"j2s6s200_joint_{i}" for i in range(1, 7)),
-    home=(1.5512, 2.4836, 4.6961, 0.0, 2.2124, -0.0196),  # tool 15 cm above the workspace centre
+    home=(1.5512, 2.4836, 4.6961, 0.0, 2.2124, 1.5512),  # tool 15 cm above the workspace centre
     base_position=(-0.5, 0.0, 0.0),
     workspace=Workspace(low=(-0.09, -0.09, 0.015), high=(0.09, 0.09, 0.15)),
-    ee_down_rpy=(0.0, 0.0, 0.0),  # the last link's z points up when the hand points down
+    ee_down_rpy=(0.0, 0.0, 1.5707963267948966),  # link 6 z up when the hand points down; fingers close along world x
     push_height=0.02,
     description="Kinova Jaco 2 j2s6s200 6-DoF arm (example-robot-data kinova.urdf, DAE meshes)",
 )

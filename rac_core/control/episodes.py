@@ -54,6 +54,8 @@ class Task(Protocol):
 
     def scene(self, base: SceneConfig | None = None) -> SceneConfig: ...
 
+    def check_robot(self, robot: RobotSpec) -> None: ...
+
     def reset(self, env: TabletopEnv, instance: object) -> EnvObservation: ...
 
     def goals(self, env: TabletopEnv, instance: object) -> list[Goal]: ...
@@ -84,7 +86,8 @@ def environment_for(controller: Controller, task: Task, threads: int = 0) -> Tab
 
     Raises:
         ValueError: the controller plans with a simulator world model built for another task's
-            scene (its saved states would restore into the wrong objects without an error).
+            scene (its saved states would restore into the wrong objects without an error), or
+            the task refuses the controller's robot (pick-and-place without a gripper).
     """
     if controller.config is None:
         raise ValueError("environment_for needs a controller from rac_core.build (it reads the config's cameras)")
@@ -93,6 +96,7 @@ def environment_for(controller: Controller, task: Task, threads: int = 0) -> Tab
         raise ValueError(f"world_model.task is {simulated!r} but the episodes run the {task.name!r} task; set world_model.task: {task.name}")
     base = SceneConfig(cameras=list(controller.config.cameras))
     robot = controller.robot
+    task.check_robot(robot.spec)  # type: ignore[attr-defined]
     return TabletopEnv(robot.spec, task.scene(base), getattr(robot, "variant", None), threads=threads)  # type: ignore[attr-defined]
 
 

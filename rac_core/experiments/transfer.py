@@ -389,6 +389,28 @@ def _kind_problems(config: TransferConfig, registry: Registry) -> list[tuple[str
         problems += validate_component("planner", section.planner, registry, prefix=f"{name}.planner")[1]
         for i, choice in enumerate(section.controllers):
             problems += _kind_only(validate_component("cost", {"kind": choice.cost}, registry, prefix=f"{name}.controllers.{i}.cost")[1])
+    if config.pick_place is not None:
+        problems += _grasp_problems(config, registry)
+    return problems
+
+
+def _grasp_problems(config: TransferConfig, registry: Registry) -> list[tuple[str, str]]:
+    """Robots of the ``pick_place`` section (the source robots it collects on, the robots it
+    controls) that have no gripper."""
+    from rac_core.robot.arm import registered_spec
+    from rac_core.sim.grasp import GripperError, require_gripper
+
+    pick_place = config.pick_place
+    assert pick_place is not None
+    roles = {"source": config.source, "pick_place.robots": pick_place.robots or config.targets}
+    problems = []
+    for path, names in roles.items():
+        for name in dict.fromkeys(names):
+            if not validate_component("robot", {"kind": name}, registry)[1]:
+                try:
+                    require_gripper(registered_spec(name, registry=registry)[0])
+                except GripperError as exc:
+                    problems.append((path, str(exc)))
     return problems
 
 

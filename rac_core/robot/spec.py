@@ -106,6 +106,10 @@ class RobotSpec:
         ee_offset: the tool point (between the fingers, or the tip of a tool) in the ``ee_link``
             frame, metres, for a robot without a link there: the end-effector position that actions
             move, IK reaches and workspaces bound is this point; its orientation is ``ee_link``'s.
+        unfreeze_joints: URDF joints declared ``fixed`` that move on the real robot (example-robot-data
+            freezes the Kinova's fingers): each becomes a revolute joint about its ``<axis>`` within
+            its ``<limit>``, for every consumer of the URDF (kinematics, MuJoCo, masks), so it can be
+            a gripper joint.
         mask_point_spacing_px: default surface point spacing of its torch masks, pixels (see
             :class:`rac_core.robot.mask_renderer.TorchMaskRenderer`): robots with fine gaps between
             parts need 0.5; broad, smooth arms keep their accuracy at coarser spacing, for a
@@ -127,6 +131,7 @@ class RobotSpec:
     push_height: float = 0.02
     yaw_limits: tuple[float, float] = (-1.5707963267948966, 1.5707963267948966)
     ee_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    unfreeze_joints: tuple[str, ...] = ()
     mask_point_spacing_px: float = 0.5
     description: str = field(default="", compare=False)
 

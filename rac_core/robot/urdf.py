@@ -7,8 +7,8 @@ Two flavours of the same robot:
 * :func:`mujoco_urdf` — the URDF MuJoCo compiles: collision geometry is what MuJoCo renders and
   what the robot masks show, so ``<visual>`` elements are dropped, except on a link that has no
   collision element, whose visuals become its collision geometry; DAE meshes are converted to STL;
-  the arm joints' ``<dynamics>`` (damping, friction) are dropped, since the arm is
-  position-controlled; a ``<mujoco>`` compiler block keeps every link a separate body with absolute
+  the arm joints' ``<dynamics>`` (damping, friction) and the gripper joints' friction are
+  dropped, since they are position-controlled; a ``<mujoco>`` compiler block keeps every link a separate body with absolute
   mesh paths.
 
 Link lengthening (:attr:`RobotVariant.link_scale`), factor ``k`` for link ``L``:
@@ -28,6 +28,7 @@ offset cannot be lengthened.
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -66,7 +67,7 @@ def mujoco_urdf(spec: RobotSpec, variant: RobotVariant | None = None) -> str:
     """
     root = _parse(spec, variant)
     _keep_rendered_geometry(root, spec)
-    _drop_arm_dynamics(root, spec)
+    _drop_driven_dynamics(root, spec)
     for old in root.findall("mujoco"):
         root.remove(old)
     ET.SubElement(ET.SubElement(root, "mujoco"), "compiler", _MUJOCO_COMPILER)
@@ -101,19 +102,25 @@ def _keep_rendered_geometry(root: ET.Element, spec: RobotSpec) -> None:
                     raise ValueError(f"robot {spec.name!r}, link {link.get('name')!r}: {exc}") from None
 
 
-def _drop_arm_dynamics(root: ET.Element, spec: RobotSpec) -> None:
-    """Remove ``<dynamics>`` (damping, friction) from the arm joints.
+def _drop_driven_dynamics(root: ET.Element, spec: RobotSpec) -> None:
+    """Remove the arm joints' ``<dynamics>`` (damping, friction) and the gripper joints' friction.
 
-    The simulated arm is position-controlled, as real arms are at this level: their joint controllers
-    compensate the drive's own damping and friction. Kept in the model, example-robot-data's values
-    for some arms (damping 2-10 N m s/rad, friction 1 N m) are far beyond what the servo's gains are
-    tuned for, and the end effector missed its targets by about 1 cm.
+    The simulated robot is position-controlled, as real arms and grippers are at this level: their
+    joint controllers compensate the drive's own damping and friction. Kept in the model,
+    example-robot-data's values for some arms (damping 2-10 N m s/rad, friction 1 N m) are far beyond
+    what the servo's gains are tuned for: the end effector missed its targets by about 1 cm, and the
+    Z1's jaw (friction 1 N m) closed 0.17 of its 0.8 rad in 2 s. Gripper damping stays: without
+    its 0.3 N s/m the Panda's fingers knocked the block away as they closed (scripted pick-and-place
+    10/10 -> 0/10).
     """
-    arm = set(spec.arm_joints)
+    arm, gripper = set(spec.arm_joints), set(spec.gripper_joints)
     for joint in root.iter("joint"):
         if joint.get("name") in arm:
             for dynamics in joint.findall("dynamics"):
                 joint.remove(dynamics)
+        elif joint.get("name") in gripper:
+            for dynamics in joint.findall("dynamics"):
+                dynamics.attrib.pop("friction", None)
 
 
 def urdf_link_names(spec: RobotSpec) -> tuple[str, ...]:
@@ -137,11 +144,41 @@ def _parse(spec: RobotSpec, variant: RobotVariant | None) -> ET.Element:
         if not resolved.is_file():
             raise FileNotFoundError(f"robot {spec.name!r}: mesh {resolved} referenced by URDF {path} not found")
         mesh.set("filename", str(resolved))
+    _unfreeze(root, spec)
     if variant is not None:
         _check_variant_links(root, spec, variant)
         for link, factor in variant.link_scale.items():
             _lengthen_link(root, link, factor)
     return root
+
+
+def _unfreeze(root: ET.Element, spec: RobotSpec) -> None:
+    """Make the fixed joints named by ``spec.unfreeze_joints`` revolute (see :class:`RobotSpec`).
+
+    Raises:
+        ValueError: a named joint is missing, not fixed, or lacks a non-zero ``<axis>`` or a
+            ``<limit>`` with ``lower < upper`` (the message names the joint and what it has).
+    """
+    joints = {joint.get("name"): joint for joint in root.findall("joint")}  # not <transmission>'s <joint>
+    for name in spec.unfreeze_joints:
+        joint = joints.get(name)
+        where = f"robot {spec.name!r}, unfreeze_joints {name!r}"
+        if joint is None:
+            raise ValueError(f"{where}: no such joint in {spec.urdf}")
+        if joint.get("type") != "fixed":
+            raise ValueError(f"{where}: the joint is {joint.get('type')!r}, not fixed")
+        axis, limit = joint.find("axis"), joint.find("limit")
+        try:
+            xyz = _floats(axis.get("xyz") if axis is not None else None, (0.0, 0.0, 0.0)).tolist()
+            bounds = [float(limit.get(k, "nan")) if limit is not None else math.nan for k in ("lower", "upper")]
+        except ValueError:
+            xyz, bounds = [0.0], [math.nan, math.nan]
+        if not any(xyz) or not bounds[0] < bounds[1]:
+            raise ValueError(
+                f"{where}: a fixed joint becomes revolute about its <axis> within its <limit>, so it needs a non-zero "
+                f"axis and lower < upper; it has axis {xyz} and limits {bounds}"
+            )
+        joint.set("type", "revolute")
 
 
 def _resolve_uri(uri: str, urdf_path: Path) -> Path:

@@ -25,6 +25,7 @@ from rac_core.robot.spec import RobotSpec
 from rac_core.robot.variants import RobotVariant
 from rac_core.sim.collection import episode_from
 from rac_core.sim.env import EnvObservation, TabletopEnv
+from rac_core.sim.grasp import require_gripper
 from rac_core.sim.scene import SceneConfig
 from rac_core.sim.scripted import ScriptedPickPlace
 from rac_core.sim.tasks.pick_place import PickPlaceTask, PickPlaceTaskConfig
@@ -78,6 +79,9 @@ class PickPlaceEpisodes:
     variant: RobotVariant | None = None
     _env: TabletopEnv | None = field(default=None, init=False, repr=False, compare=False)
     _task: PickPlaceTask | None = field(default=None, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        require_gripper(self.robot)  # before any worker starts
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)

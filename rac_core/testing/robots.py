@@ -154,7 +154,7 @@ class RobotContract(ComponentContract):
         return built.spec
 
     def test_resets_never_move_the_object(self, built: ArmRobot, spec: RobotSpec) -> None:
-        """Push (20 seeds) and pick-and-place (5 seeds) resets start the robot clear of the object: it
+        """Push (20 seeds) and pick-and-place (5 seeds, robots with a gripper) resets start the robot clear of the object: it
         stays within 1 mm of the instance's start, and that start and the goal are the same for
         every robot (they only depend on the seed). Push starts stay within
         ``max_push_start_travel`` of the instance's nominal start."""
@@ -172,7 +172,8 @@ class RobotContract(ComponentContract):
         np.testing.assert_array_equal(instance.object_goal, reference.object_goal)
         moves: dict[str, float] = {}
         push_travel: dict[int, float] = {}
-        for task, scene, seeds in ((push, push.scene(), range(20)), (pick, pick.scene(), range(5))):
+        tasks = [(push, push.scene(), range(20))] + ([(pick, pick.scene(), range(5))] if spec.gripper_joints else [])
+        for task, scene, seeds in tasks:
             env = TabletopEnv(spec, scene, built.variant)
             try:
                 for seed in seeds:
@@ -192,6 +193,52 @@ class RobotContract(ComponentContract):
             + "; the hand is deep along the push: check ee_down_rpy's yaw (at yaw 0 the hand should close along world x "
             "and push along world y, its thin side)"
         )
+
+    def test_hand_pushes_the_object_to_its_goal(self, built: ArmRobot, spec: RobotSpec) -> None:
+        """The scripted straight-line push (:class:`~rac_core.sim.scripted.ScriptedPush`, tool point
+        at ``push_height``) brings the object to its goal on seeds 0-4: a hand whose tool point
+        sits in free space (between splayed fingers, above a short flange) passes over or around
+        the object instead."""
+        from rac_core.sim.env import TabletopEnv
+        from rac_core.sim.scripted import ScriptedPush
+        from rac_core.sim.tasks import PushTask
+
+        task = PushTask()
+        env = TabletopEnv(spec, task.scene(), built.variant)
+        missed = {}
+        try:
+            for seed in range(5):
+                instance = task.sample(seed, spec.push_height)
+                obs, script = task.reset(env, instance), ScriptedPush(instance)
+                for _ in range(task.steps):
+                    obs = env.step(script.action(obs))
+                if not task.success(obs, instance):
+                    moved = np.linalg.norm(obs.object_poses[0, :2] - instance.object_start[:2])
+                    missed[seed] = (task.distance(obs, instance), moved)
+        finally:
+            env.close()
+        assert not missed, f"{spec.name}: the scripted push missed its goal: " + ", ".join(
+            f"seed {seed}: {d * 100:.1f} cm from the goal, object moved {m * 100:.1f} cm" for seed, (d, m) in missed.items()
+        ) + " (check push_height and ee_offset: the tool point should be just above the hand's lowest point)"
+
+    def test_gripper_lifts_the_block_or_is_refused(self, built: ArmRobot, spec: RobotSpec) -> None:
+        """A robot with gripper joints closes them on the pick-and-place block and lifts it
+        (:func:`~rac_core.sim.grasp.measure_grasp`); one without is refused by pick-and-place with
+        an error naming it."""
+        from rac_core.sim.env import TabletopEnv
+        from rac_core.sim.grasp import GripperError, measure_grasp
+        from rac_core.sim.tasks import PickPlaceTask
+
+        task = PickPlaceTask()
+        if not spec.gripper_joints:
+            with pytest.raises(GripperError, match=f"robot '{spec.name}' has no gripper"):
+                task.check_robot(spec)
+            return
+        env = TabletopEnv(spec, task.scene(), built.variant)
+        try:
+            measure_grasp(env)  # raises GripperError naming what it tried
+        finally:
+            env.close()
 
     def test_arm_reaches_its_commanded_targets(self, built: ArmRobot, spec: RobotSpec) -> None:
         """20 random 5-D actions in the simulator: the end effector ends within 2 mm (median) and

@@ -28,3 +28,21 @@ def test_urdf_joint_damping_and_friction_do_not_spoil_tracking(kind: str, tmp_pa
     assert float(np.median(damped.position_mm)) <= 2.0, damped.worst()
     np.testing.assert_allclose(damped.position_mm, stock.position_mm, atol=0.2)
     np.testing.assert_allclose(damped.yaw_rad, stock.yaw_rad, atol=0.005)
+
+
+def test_gripper_joints_lose_their_friction_and_keep_their_damping() -> None:
+    """The Z1's jaw declares friction 1 N m, more than its servo's force at most openings, so it
+    would barely close; the Panda's fingers need their damping to close without knocking the block."""
+    import xml.etree.ElementTree as ET
+
+    from rac_core.robot.urdf import mujoco_urdf
+
+    for kind, joint in (("z1", "jointGripper"), ("franka", "panda_finger_joint1"), ("franka", "panda_finger_joint2")):
+        spec, variant = registered_spec(kind)
+        stock = ET.parse(spec.urdf).getroot().find(f"joint[@name='{joint}']/dynamics")
+        kept = ET.fromstring(mujoco_urdf(spec, variant)).find(f"joint[@name='{joint}']/dynamics")
+        assert stock is not None and kept is not None, (kind, joint)
+        assert "friction" not in kept.attrib and kept.get("damping") == stock.get("damping"), (kind, joint, kept.attrib)
+    spec, variant = registered_spec("z1")
+    arm = ET.fromstring(mujoco_urdf(spec, variant)).find("joint[@name='joint2']")
+    assert arm is not None and arm.find("dynamics") is None

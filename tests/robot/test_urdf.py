@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+import torch
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -148,3 +149,39 @@ def test_lengthened_forearm_geometry_stretches_along_the_offset() -> None:
     np.testing.assert_allclose(wrist, [0.0, 0.0, 0.39225 * k], atol=1e-9)
     # other links keep their geometry
     np.testing.assert_allclose(_link_vertices(long, "upper_arm_link"), _link_vertices(base, "upper_arm_link"), atol=1e-9)
+
+
+def test_unfreeze_joints_make_fixed_fingers_revolute_everywhere() -> None:
+    """example-robot-data freezes the Kinova's fingers as fixed joints; the spec's unfreeze_joints
+    turns them revolute for kinematics and MuJoCo alike, within their URDF limits."""
+    import mujoco
+
+    from rac_core.robot.kinematics import Kinematics
+    from rac_core.robot.urdf import mujoco_urdf
+
+    spec, variant = registered_spec("kinova")
+    stock = {j.get("name"): j.get("type") for j in ET.parse(spec.urdf).getroot().findall("joint")}
+    assert spec.unfreeze_joints and all(stock[name] == "fixed" for name in spec.unfreeze_joints)
+    for text in (load_urdf(spec, variant), mujoco_urdf(spec, variant)):
+        types = {j.get("name"): j.get("type") for j in ET.fromstring(text).findall("joint")}
+        assert all(types[name] == "revolute" for name in spec.unfreeze_joints)
+    model = mujoco.MjModel.from_xml_string(mujoco_urdf(spec, variant))
+    for name in spec.unfreeze_joints:
+        np.testing.assert_allclose(model.joint(name).range, [0.0, 1.51])
+    # the fingers move the fingertip links in the kinematics
+    kin = Kinematics.from_spec(spec, variant)
+    q = torch.tensor([spec.home], dtype=torch.float64)
+    open_, closed = (kin.link_poses(q, torch.tensor([g], dtype=torch.float64)) for g in (spec.gripper_open, spec.gripper_closed))
+    tip = "j2s6s200_link_finger_tip_1"
+    assert float((open_[tip][0, :3, 3] - closed[tip][0, :3, 3]).norm()) > 0.03
+
+
+@pytest.mark.parametrize(
+    ("joint", "message"),
+    [("no_such_joint", "no such joint"), ("j2s6s200_joint_1", "is 'continuous', not fixed"), ("j2s6s200_joint_end_effector", r"has axis \[0.0, 0.0, 0.0\]")],
+)
+def test_unfreeze_joints_errors_name_the_joint(joint: str, message: str) -> None:
+    spec, _ = registered_spec("kinova")
+    bad = replace(spec, unfreeze_joints=(joint,))
+    with pytest.raises(ValueError, match=f"unfreeze_joints '{joint}': .*{message}"):
+        load_urdf(bad)

@@ -40,7 +40,7 @@ def test_push_resets_leave_the_object_where_it_was(make_env, robot: str) -> None
     assert not bad, f"{robot}: push resets moved the object: {describe(bad)}"
 
 
-@pytest.mark.parametrize("robot", ROBOTS)
+@pytest.mark.parametrize("robot", ["so101", "franka"])  # the UR5 has no gripper: pick-and-place refuses it
 def test_pick_place_resets_leave_the_block_where_it_was(make_env, robot: str) -> None:
     env, task = make_env(robot, "pick_place"), PickPlaceTask()
     displacement = {}

@@ -26,8 +26,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from rac_core.protocols import Goal
+from rac_core.robot.spec import RobotSpec
 from rac_core.sim.env import EnvObservation, TabletopEnv
-from rac_core.sim.grasp import Grasp, measure_grasp
+from rac_core.sim.grasp import Grasp, measure_grasp, require_gripper
 from rac_core.sim.scene import ObjectConfig, PlatformConfig, SceneConfig
 from rac_core.sim.tasks.common import goal, with_others_parked
 
@@ -125,6 +126,14 @@ class PickPlaceTask:
     def scene(self, base: SceneConfig | None = None) -> SceneConfig:
         """``base`` (default scene) with the task's block and platform."""
         return self.config.scene(base)
+
+    def check_robot(self, robot: RobotSpec) -> None:
+        """Refuse a robot that cannot grasp, before any episode runs.
+
+        Raises:
+            GripperError: ``robot`` has no gripper (see :func:`rac_core.sim.grasp.require_gripper`).
+        """
+        require_gripper(robot)
 
     def sample(self, seed: int) -> PickPlaceInstance:
         """The instance of ``seed`` (the same for every robot)."""

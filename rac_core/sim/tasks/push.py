@@ -18,6 +18,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from rac_core.protocols import Goal
+from rac_core.robot.spec import RobotSpec
 from rac_core.sim.env import EnvObservation, TabletopEnv
 from rac_core.sim.scene import SceneConfig
 from rac_core.sim.tasks.common import goal, with_others_parked
@@ -87,6 +88,9 @@ class PushTask:
     def scene(self, base: SceneConfig | None = None) -> SceneConfig:
         """The scene pushing runs in: ``base`` (default scene) unchanged."""
         return base or SceneConfig()
+
+    def check_robot(self, robot: RobotSpec) -> None:
+        """Every robot can push: a bare flange as well as a hand."""
 
     def sample(self, seed: int, push_height: float) -> PushInstance:
         """The instance of ``seed`` for a robot pushing at ``push_height``."""

@@ -384,6 +384,39 @@ def evaluate_prediction_command(
     console.print(results.to_markdown(), soft_wrap=True)
 
 
+@evaluate_app.command("world-pixels")
+def evaluate_world_pixels_command(
+    model: list[str] = typer.Option(..., "--model", "-m", help="NAME=CHECKPOINT; repeat for each table row (a copy-the-start-frame row is added)."),
+    data: list[str] = typer.Option(..., "--data", "-d", help="NAME=DATASET_DIR; repeat for each dataset."),
+    out: Path = typer.Option(..., "--out", "-o", help="Folder for world_pixels.json and world_pixels.md."),
+    margin: int = typer.Option(2, min=0, help="Pixels from the robot that the 'away' set leaves out."),
+    split: str = typer.Option("all", help="Dataset split: all, train or val."),
+    max_sequences: int | None = typer.Option(None, min=1, help="Score at most this many sequences per dataset."),
+    device: str = typer.Option("cpu"),
+) -> None:
+    """World-pixel PSNR split by pixel set: seen at the start, disoccluded by the robot, away from it."""
+    _use_threads()
+    from rac_core.data import SequenceDataset
+    from rac_core.eval.world_pixels import CopyStart, world_pixel_breakdown
+    from rac_core.training import load_checkpoint
+    from rac_core.world_models.learned import LearnedWorldModel
+
+    checkpoints = _named(model, "--model")
+    configs = {name: load_checkpoint(path).config for name, path in checkpoints.items()}
+    shapes = {(int(c.get("n_future", 5)), int(c.get("action_dim", 2))) for c in configs.values()}
+    if len(shapes) != 1:
+        raise ValueError(f"the models were trained on different (n_future, action_dim): {sorted(shapes)}")
+    ((n_future, action_dim),) = shapes
+    models = {name: LearnedWorldModel.from_checkpoint(path, device=device, sample=False) for name, path in checkpoints.items()}
+    models["copy start frame"] = CopyStart()  # type: ignore[assignment]
+    datasets = {
+        name: SequenceDataset(path, n_past=1, n_future=n_future, action_dims=action_dim, split=split)
+        for name, path in _named(data, "--data").items()
+    }
+    results = world_pixel_breakdown(models, datasets, out, margin=margin, max_sequences=max_sequences, device=device)
+    console.print(results.to_markdown(), soft_wrap=True)
+
+
 @app.command("control")
 def control_command(
     config: Path = typer.Option(..., "--config", "-c", help="Controller YAML (robot, world model, cost, planner, cameras)."),

@@ -1,7 +1,8 @@
-"""`rac train`, `rac finetune` and `rac evaluate prediction` on a small collected dataset."""
+"""`rac train`, `rac finetune`, `rac evaluate prediction` and `rac evaluate world-pixels` on a small collected dataset."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from typer.testing import CliRunner
@@ -37,6 +38,14 @@ def test_train_resume_and_finetune_from_the_cli(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     assert "| ra | " in result.output and "| ra_tuned | " in result.output and "synthetic" in result.output
     assert (table / "prediction.json").is_file() and (table / "prediction.md").is_file()
+
+    pixels = tmp_path / "pixels"
+    result = CliRunner().invoke(app, ["evaluate", "world-pixels", "--model", f"ra={run / 'checkpoint.pt'}", "--data", f"synthetic={data}",
+                                      "--out", str(pixels), "--max-sequences", "4", "--margin", "1"])
+    assert result.exit_code == 0, result.output
+    assert "| ra | " in result.output and "| copy start frame | " in result.output and "synthetic: disoccluded" in result.output
+    saved = json.loads((pixels / "world_pixels.json").read_text())
+    assert set(saved["psnr"]) == {"ra", "copy start frame"} and saved["sequences"] == {"synthetic": 4} and saved["margin"] == 1
 
     result = CliRunner().invoke(app, ["train", "--data", str(tmp_path / "missing"), "--out", str(run)])
     assert result.exit_code == 1 and "error" in result.output

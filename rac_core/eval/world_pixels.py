@@ -1,0 +1,192 @@
+"""Where world-pixel prediction error comes from: PSNR over subsets of the world pixels.
+
+A robot-agnostic world model should predict the world equally well whichever robot moves in it.
+The world PSNR of :mod:`rac_core.eval.prediction` mixes pixels of very different difficulty, so
+this breakdown scores each prediction on four subsets of a target frame's world pixels:
+
+* ``world``: every world pixel of the target (the prediction table's world PSNR);
+* ``seen``: world in the target and in the start frame: visible when the prediction starts, so
+  predictable in principle (a static one only needs copying);
+* ``disoccluded``: world in the target but robot in the start frame: hidden behind the robot
+  when the prediction starts, so no model given one context frame can know them, and a larger
+  robot uncovers more of them;
+* ``away``: ``seen`` pixels more than ``margin`` pixels from the robot in both frames: far from
+  anything robot-coloured (anti-aliased mask borders) and from the hand's contacts.
+
+Beside the learned models, :class:`CopyStart` predicts the start frame for every step: what "no
+change" scores, the floor a world model must beat on the pixels that do not move.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from torch.utils.data import DataLoader, Dataset, Subset
+
+from rac_core.eval.metrics import psnr
+from rac_core.eval.prediction import SequencePredictor
+from rac_core.images import to_model
+from rac_core.io import atomic_write_text
+
+__all__ = ["PIXEL_SETS", "CopyStart", "WorldPixelResults", "pixel_sets", "world_pixel_breakdown"]
+
+PIXEL_SETS = ("world", "seen", "disoccluded", "away")
+
+
+class CopyStart:
+    """The no-change baseline: every predicted frame is the start frame."""
+
+    stochastic = False
+
+    def predict_sequences(
+        self,
+        start: torch.Tensor,
+        actions: torch.Tensor,
+        masks: torch.Tensor | None,
+        states: torch.Tensor | None,
+        *,
+        sample: bool,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """[N, T, 3, H, W]: ``start`` [N, 3, H, W] repeated for the T steps of ``actions`` [N, T, A]."""
+        return start[:, None].expand(-1, actions.shape[1], -1, -1, -1)
+
+
+def pixel_sets(masks: torch.Tensor, margin: int = 2) -> dict[str, torch.Tensor]:
+    """The pixel subsets of :data:`PIXEL_SETS` for every predicted frame.
+
+    Args:
+        masks: [N, T+1, H, W] bool robot masks, start frame first.
+        margin: pixels kept from the robot for ``away`` (a square neighbourhood, >= 0).
+
+    Returns:
+        name -> [N, T, H, W] bool.
+    """
+    if masks.ndim != 4 or masks.shape[1] < 2:
+        raise ValueError(f"masks must be [N, T+1, H, W] with T >= 1, got {tuple(masks.shape)}")
+    if margin < 0:
+        raise ValueError(f"margin must be >= 0 pixels, got {margin}")
+    robot = masks.bool()
+    start, target = robot[:, :1].expand_as(robot[:, 1:]), robot[:, 1:]
+    world = ~target
+    near = _grow(robot, margin)
+    return {
+        "world": world,
+        "seen": world & ~start,
+        "disoccluded": world & start,
+        "away": ~near[:, 1:] & ~near[:, :1].expand_as(near[:, 1:]),
+    }
+
+
+def _grow(masks: torch.Tensor, margin: int) -> torch.Tensor:
+    """[N, T, H, W] bool masks grown by ``margin`` pixels in every direction."""
+    if margin == 0:
+        return masks
+    flat = masks.flatten(0, 1).unsqueeze(1).float()
+    grown = F.max_pool2d(flat, 2 * margin + 1, stride=1, padding=margin)
+    return grown.squeeze(1).view(masks.shape) > 0
+
+
+@dataclass
+class WorldPixelResults:
+    """PSNR per model, dataset and pixel set, and each set's share of the image.
+
+    Attributes:
+        psnr: model -> dataset -> pixel set -> mean PSNR (dB) over sequences (a sequence's PSNR is
+            the mean over its steps that have pixels of the set; sequences with none are left out).
+        share: dataset -> pixel set -> mean fraction of the image's pixels in the set.
+        sequences: dataset -> number of sequences scored.
+        margin: the ``away`` margin, pixels.
+    """
+
+    psnr: dict[str, dict[str, dict[str, float]]]
+    share: dict[str, dict[str, float]]
+    sequences: dict[str, int]
+    margin: int
+
+    def to_dict(self) -> dict:
+        return {"psnr": self.psnr, "share": self.share, "sequences": self.sequences, "margin": self.margin}
+
+    def to_markdown(self) -> str:
+        datasets = list(self.sequences)
+        head = "| model | " + " | ".join(f"{d}: {s}" for d in datasets for s in PIXEL_SETS) + " |"
+        lines = [
+            f"# World-pixel PSNR by pixel set (dB; `away`: more than {self.margin} px from the robot)",
+            "",
+            head,
+            "|---" * (1 + len(datasets) * len(PIXEL_SETS)) + "|",
+        ]
+        for model, per_ds in self.psnr.items():
+            lines.append(f"| {model} | " + " | ".join(_db(per_ds[d][s]) for d in datasets for s in PIXEL_SETS) + " |")
+        lines.append("| share of the image | " + " | ".join(f"{100 * self.share[d][s]:.1f} %" for d in datasets for s in PIXEL_SETS) + " |")
+        return "\n".join(lines) + "\n"
+
+
+def _db(value: float) -> str:
+    return "n/a" if math.isnan(value) else f"{value:.2f}"
+
+
+def world_pixel_breakdown(
+    models: Mapping[str, SequencePredictor],
+    datasets: Mapping[str, Dataset],
+    out_dir: str | Path | None = None,
+    *,
+    margin: int = 2,
+    batch_size: int = 64,
+    max_sequences: int | None = None,
+    device: str | torch.device = "cpu",
+) -> WorldPixelResults:
+    """Score every model on every dataset on each pixel set (one prior-mean rollout per sequence).
+
+    Args:
+        models: name -> model (add ``CopyStart()`` for the no-change floor).
+        datasets: name -> dataset of training-format samples (``images``, ``masks``, ``states``, ``actions``).
+        out_dir: where to write ``world_pixels.json`` and ``world_pixels.md``.
+        margin: see :func:`pixel_sets`.
+        batch_size: sequences per rollout batch.
+        max_sequences: score at most this many sequences per dataset (the first ones).
+        device: where rollouts run.
+    """
+    if not models or not datasets:
+        raise ValueError("world_pixel_breakdown needs at least one model and one dataset")
+    device = torch.device(device)
+    scores: dict[str, dict[str, dict[str, float]]] = {name: {} for name in models}
+    share: dict[str, dict[str, float]] = {}
+    counts: dict[str, int] = {}
+    for ds_name, dataset in datasets.items():
+        size = len(dataset) if max_sequences is None else min(len(dataset), max_sequences)
+        values: dict[str, dict[str, list[torch.Tensor]]] = {name: {s: [] for s in PIXEL_SETS} for name in models}
+        shares: dict[str, list[torch.Tensor]] = {s: [] for s in PIXEL_SETS}
+        for batch in DataLoader(Subset(dataset, range(size)), batch_size=batch_size, shuffle=False):
+            images = to_model(batch["images"]).to(device)
+            masks = batch["masks"].to(device).bool()
+            states = batch["states"].to(device, torch.float32)
+            actions = batch["actions"].to(device, torch.float32)
+            sets = pixel_sets(masks, margin)
+            for s, keep in sets.items():
+                shares[s].append(keep.float().mean((-2, -1)).mean(1))
+            for name, model in models.items():
+                frames = model.predict_sequences(images[:, 0], actions, masks, states, sample=False).to(device).float()
+                for s, keep in sets.items():
+                    values[name][s].append(psnr(frames, images[:, 1:], ~keep).nanmean(1))
+        counts[ds_name] = size
+        share[ds_name] = {s: float(torch.cat(v).mean()) for s, v in shares.items()}
+        for name in models:
+            scores[name][ds_name] = {s: _nanmean(torch.cat(v)) for s, v in values[name].items()}
+    results = WorldPixelResults(psnr=scores, share=share, sequences=counts, margin=margin)
+    if out_dir is not None:
+        out = Path(out_dir)
+        atomic_write_text(out / "world_pixels.json", json.dumps(results.to_dict(), indent=2) + "\n")
+        atomic_write_text(out / "world_pixels.md", results.to_markdown())
+    return results
+
+
+def _nanmean(values: torch.Tensor) -> float:
+    kept = values[~values.isnan()]
+    return float(kept.mean()) if kept.numel() else math.nan

@@ -1,0 +1,76 @@
+"""World-pixel PSNR by pixel set: the sets partition the world pixels, the no-change floor scores them."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+import torch
+from torch.utils.data import Dataset
+
+from rac_core.eval.metrics import PSNR_CAP_DB
+from rac_core.eval.world_pixels import PIXEL_SETS, CopyStart, pixel_sets, world_pixel_breakdown
+
+H, W, T = 12, 16, 3
+
+
+class SlidingRobot(Dataset):
+    """A still, random world; a 4-pixel-wide robot (bright red) moves 3 pixels right per frame."""
+
+    def __init__(self, size: int = 3) -> None:
+        g = torch.Generator().manual_seed(0)
+        world = torch.randint(0, 200, (size, 1, H, W, 3), generator=g, dtype=torch.uint8).expand(-1, T + 1, -1, -1, -1).clone()
+        self.masks = torch.zeros(size, T + 1, H, W, dtype=torch.bool)
+        for t in range(T + 1):
+            self.masks[:, t, 2:10, 1 + 3 * t : 5 + 3 * t] = True
+        world[self.masks] = torch.tensor([255, 0, 0], dtype=torch.uint8)
+        self.images = world
+        self.states = torch.zeros(size, T + 1, 5)
+        self.actions = torch.zeros(size, T, 2)
+
+    def __len__(self) -> int:
+        return self.images.shape[0]
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        return {"images": self.images[i], "masks": self.masks[i], "states": self.states[i], "actions": self.actions[i]}
+
+
+def test_the_sets_partition_the_world_pixels() -> None:
+    masks = SlidingRobot().masks
+    sets = pixel_sets(masks, margin=1)
+    world, seen, hidden, away = (sets[s] for s in PIXEL_SETS)
+    assert torch.equal(seen | hidden, world) and not (seen & hidden).any()
+    assert not (away & ~seen).any() and away.sum() < seen.sum()
+    assert hidden[:, 0].sum() == masks.shape[0] * 8 * 3  # the first step uncovers 3 of the robot's 4 columns
+    assert torch.equal(pixel_sets(masks, margin=0)["away"], seen)
+
+
+def test_copying_the_start_frame_is_exact_where_the_world_was_seen() -> None:
+    """A still world: copying the start frame is perfect on seen pixels and wrong exactly where the
+    robot stood at the start (its red is not the world behind it)."""
+    data = SlidingRobot()
+    results = world_pixel_breakdown({"copy": CopyStart()}, {"slide": data}, margin=1)
+    scores = results.psnr["copy"]["slide"]
+    assert scores["seen"] == scores["away"] == PSNR_CAP_DB
+    assert scores["disoccluded"] < 15.0 and scores["world"] < scores["seen"]
+    share = results.share["slide"]
+    assert math.isclose(share["seen"] + share["disoccluded"], share["world"], rel_tol=1e-6)
+    assert math.isclose(share["world"], 1.0 - 32 / (H * W), rel_tol=1e-6)
+
+
+def test_results_are_written_as_json_and_markdown(tmp_path: Path) -> None:
+    results = world_pixel_breakdown({"copy": CopyStart()}, {"slide": SlidingRobot()}, tmp_path, max_sequences=2)
+    assert results.sequences == {"slide": 2}
+    table = (tmp_path / "world_pixels.md").read_text()
+    assert "| copy | " in table and "slide: disoccluded" in table and "share of the image" in table
+    assert (tmp_path / "world_pixels.json").is_file()
+
+
+def test_bad_input_is_rejected() -> None:
+    with pytest.raises(ValueError, match=r"masks must be \[N, T\+1, H, W\]"):
+        pixel_sets(torch.zeros(2, 1, H, W, dtype=torch.bool))
+    with pytest.raises(ValueError, match="margin must be >= 0"):
+        pixel_sets(torch.zeros(2, 3, H, W, dtype=torch.bool), margin=-1)
+    with pytest.raises(ValueError, match="at least one model"):
+        world_pixel_breakdown({}, {"slide": SlidingRobot()})

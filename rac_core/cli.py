@@ -35,6 +35,7 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
     from rac_core.build import BuildError
     from rac_core.data.collect import CollectError
     from rac_core.data.shards import ShardError
+    from rac_core.hardware.safety import EmergencyStopped
     from rac_core.protocols import ContractError
     from rac_core.registry import UnknownKindError
     from rac_core.training.checkpoints import CheckpointError
@@ -51,6 +52,7 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
         CollectError,
         ShardError,
         ContractError,
+        EmergencyStopped,  # the arm was stopped; say so in one line
     )
 
 
@@ -352,6 +354,27 @@ def _named(values: list[str], what: str) -> dict[str, Path]:
     return named
 
 
+def _models_and_datasets(model: list[str], data: list[str], split: str, device: str, sample: bool) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The ``--model NAME=CHECKPOINT`` world models and the ``--data NAME=DIR`` datasets windowed to
+    the models' (shared) prediction length and action size."""
+    from rac_core.data import SequenceDataset
+    from rac_core.training import load_checkpoint
+    from rac_core.world_models.learned import LearnedWorldModel
+
+    checkpoints = _named(model, "--model")
+    configs = {name: load_checkpoint(path).config for name, path in checkpoints.items()}
+    shapes = {(int(c.get("n_future", 5)), int(c.get("action_dim", 2))) for c in configs.values()}
+    if len(shapes) != 1:
+        raise ValueError(f"the models were trained on different (n_future, action_dim): {sorted(shapes)}")
+    ((n_future, action_dim),) = shapes
+    models: dict[str, Any] = {name: LearnedWorldModel.from_checkpoint(path, device=device, sample=sample) for name, path in checkpoints.items()}
+    datasets: dict[str, Any] = {
+        name: SequenceDataset(path, n_past=1, n_future=n_future, action_dims=action_dim, split=split)
+        for name, path in _named(data, "--data").items()
+    }
+    return models, datasets
+
+
 @evaluate_app.command("prediction")
 def evaluate_prediction_command(
     model: list[str] = typer.Option(..., "--model", "-m", help="NAME=CHECKPOINT; repeat for each table row."),
@@ -364,22 +387,9 @@ def evaluate_prediction_command(
 ) -> None:
     """World-pixel PSNR / SSIM of models on datasets (the paper's Table 1), best of K samples."""
     _use_threads()
-    from rac_core.data import SequenceDataset
     from rac_core.eval.prediction import evaluate_prediction
-    from rac_core.training import load_checkpoint
-    from rac_core.world_models.learned import LearnedWorldModel
 
-    checkpoints = _named(model, "--model")
-    configs = {name: load_checkpoint(path).config for name, path in checkpoints.items()}
-    shapes = {(int(c.get("n_future", 5)), int(c.get("action_dim", 2))) for c in configs.values()}
-    if len(shapes) != 1:
-        raise ValueError(f"the models were trained on different (n_future, action_dim): {sorted(shapes)}")
-    ((n_future, action_dim),) = shapes
-    models = {name: LearnedWorldModel.from_checkpoint(path, device=device, sample=samples > 1) for name, path in checkpoints.items()}
-    datasets = {
-        name: SequenceDataset(path, n_past=1, n_future=n_future, action_dims=action_dim, split=split)
-        for name, path in _named(data, "--data").items()
-    }
+    models, datasets = _models_and_datasets(model, data, split, device, sample=samples > 1)
     results = evaluate_prediction(models, datasets, out, samples=samples, max_sequences=max_sequences, device=device)
     console.print(results.to_markdown(), soft_wrap=True)
 
@@ -396,23 +406,10 @@ def evaluate_world_pixels_command(
 ) -> None:
     """World-pixel PSNR split by pixel set: seen at the start, disoccluded by the robot, away from it."""
     _use_threads()
-    from rac_core.data import SequenceDataset
     from rac_core.eval.world_pixels import CopyStart, world_pixel_breakdown
-    from rac_core.training import load_checkpoint
-    from rac_core.world_models.learned import LearnedWorldModel
 
-    checkpoints = _named(model, "--model")
-    configs = {name: load_checkpoint(path).config for name, path in checkpoints.items()}
-    shapes = {(int(c.get("n_future", 5)), int(c.get("action_dim", 2))) for c in configs.values()}
-    if len(shapes) != 1:
-        raise ValueError(f"the models were trained on different (n_future, action_dim): {sorted(shapes)}")
-    ((n_future, action_dim),) = shapes
-    models = {name: LearnedWorldModel.from_checkpoint(path, device=device, sample=False) for name, path in checkpoints.items()}
-    models["copy start frame"] = CopyStart()  # type: ignore[assignment]
-    datasets = {
-        name: SequenceDataset(path, n_past=1, n_future=n_future, action_dims=action_dim, split=split)
-        for name, path in _named(data, "--data").items()
-    }
+    models, datasets = _models_and_datasets(model, data, split, device, sample=False)
+    models["copy start frame"] = CopyStart()
     results = world_pixel_breakdown(models, datasets, out, margin=margin, max_sequences=max_sequences, device=device)
     console.print(results.to_markdown(), soft_wrap=True)
 
@@ -445,6 +442,32 @@ def control_command(
         f"{out}: {summary['successes']}/{summary['episodes']} succeeded ({summary['success_rate']:.0%}, 95% CI "
         f"{low:.0%}-{high:.0%}); final distance mean {100 * summary['final_distance_mean']:.1f} cm; "
         f"{summary['planning_seconds_per_action']:.2f} s planning per action",
+        soft_wrap=True,
+    )
+
+
+@app.command("drive")
+def drive_command(
+    config: Path = typer.Option(..., "--config", "-c", help="Controller YAML (robot, world model, cost, planner, cameras)."),
+    goal: list[Path] = typer.Option(..., "--goal", "-g", help="Goal image (PNG), robot out of view; one per camera, in camera order."),
+    steps: int = typer.Option(..., min=1, help="Actions to run."),
+    out: Path = typer.Option(..., "--out", "-o", help="Folder for run.json and run.gif."),
+    driver: str = typer.Option("sim", help="Driver kind: sim, or one a package registers under the rac.drivers entry points."),
+    driver_config: Path | None = typer.Option(None, help="YAML mapping of keyword arguments for the driver's factory."),
+    safety: Path | None = typer.Option(None, help="YAML safety limits (workspace box, max step, rate; see docs/hardware.md)."),
+    sim_robot: str | None = typer.Option(None, help="Simulated robot kind (--driver sim; default: the controller's robot)."),
+    sim_instance: int | None = typer.Option(None, min=0, help="Task instance the simulated robot starts in (--driver sim; default 0)."),
+) -> None:
+    """Run a controller on a robot driver (the MuJoCo tabletop by default) behind the safety layer."""
+    _use_threads()
+    from rac_core.hardware.drive import drive
+
+    run = drive(config, goal, steps, out, driver, sim_robot, sim_instance, driver_config, safety)
+    start, end = run.ee_poses[0], run.ee_poses[-1]
+    moved = 100 * sum((a - b) ** 2 for a, b in zip(start[:3], end[:3])) ** 0.5
+    console.print(
+        f"{out}: {run.steps} action(s) on {run.driver} ({run.robot}), {run.clipped} clipped by the safety limits; "
+        f"end effector moved {moved:.1f} cm; {sum(run.planning_seconds) / max(run.steps, 1):.2f} s planning per action",
         soft_wrap=True,
     )
 
@@ -517,6 +540,47 @@ def dataset_info_command(
     if info.shards == 0:
         unfinished = f" ({len(info.partial)} unfinished temp file(s): a collection may be running)" if info.partial else ""
         fail(f"no dataset shards in {directory}{unfinished}")
+
+
+def _image_size(value: str) -> tuple[int, int]:
+    try:
+        width, height = (int(x) for x in value.lower().split("x"))
+    except ValueError:
+        raise typer.BadParameter(f"expected WxH, e.g. 64x48, got {value!r}", param_hint="'--image-size'") from None
+    if width < 1 or height < 1:
+        raise typer.BadParameter(f"width and height must be positive, got {value!r}", param_hint="'--image-size'")
+    return width, height
+
+
+@dataset_app.command("import-robonet")
+def dataset_import_robonet_command(
+    src: list[Path] = typer.Argument(..., metavar="SRC", help="RoboNet folder (every *.hdf5 below it) or .hdf5 files."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder of HDF5 shards."),
+    camera: int = typer.Option(0, min=0, help="Camera index to convert (cam{i}_video)."),
+    image_size: str = typer.Option("64x48", "--image-size", help="Converted image size, WxH."),
+    masks: str = typer.Option("none", help="Robot masks: 'none' (all False) or a folder of <file stem>.npz."),
+    calibration: str = typer.Option("none", help="Camera calibration: 'none' or a camera JSON (rac calibrate)."),
+    per_shard: int = typer.Option(50, min=1, help="Episodes per shard."),
+    skip_bad: bool = typer.Option(False, "--skip-bad", help="Warn about and leave out unreadable files."),
+) -> None:
+    """Convert RoboNet trajectories (one HDF5 file each) into rac shards."""
+    from rac_core.data.robonet import convert_robonet
+
+    result = convert_robonet(
+        src, out, camera=camera, image_size=_image_size(image_size), robot_masks=masks, calibration=calibration,
+        episodes_per_shard=per_shard, skip_bad=skip_bad,
+    )
+    robots = ", ".join(f"{robot} {n}" for robot, n in sorted(result.robots.items()))
+    skipped = f"; skipped {len(result.skipped)} unreadable file(s)" if result.skipped else ""
+    console.print(
+        f"{out}: wrote {len(result.shards)} shard(s), {result.episodes} episodes, {result.frames} frames ({robots}) "
+        f"in {result.seconds:.1f} s{skipped}; masks: {result.masks}, calibration: {result.calibration}",
+        soft_wrap=True,
+    )
+    if result.masks == "none":
+        errors.print(
+            "warning: no robot masks (all False): robot-aware training needs real masks (--masks DIR)", style="yellow", soft_wrap=True
+        )
 
 
 @robot_app.command("show")

@@ -49,6 +49,7 @@ __all__ = [
     "WorkerTraceback",
     "collect",
     "episode_seed",
+    "prepare_out_dir",
     "shard_name",
 ]
 
@@ -211,7 +212,7 @@ def collect(
             f"functools.partial of picklable objects): {type(exc).__name__}: {exc}"
         ) from None
     out_dir = Path(out_dir)
-    _prepare_out_dir(out_dir)
+    prepare_out_dir(out_dir)
     owned = [out_dir / shard_name(k) for k in range(index, -(-episodes // episodes_per_shard), count)]
 
     with _collection_lock(out_dir, shard):
@@ -232,7 +233,7 @@ def collect(
     )
 
 
-def _prepare_out_dir(out_dir: Path) -> None:
+def prepare_out_dir(out_dir: Path) -> None:
     """Create ``out_dir`` and check it takes files, before any worker starts; ValueError naming why not."""
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"output folder {out_dir} is an existing file, not a folder")

@@ -108,3 +108,13 @@ def test_a_simulator_built_for_another_task_is_refused(tmp_path: Path) -> None:
         environment_for(controller, make_task("push")).close()
     finally:
         controller.close()
+
+
+def test_exact_mcnemar_matches_the_binomial_tail() -> None:
+    from rac_core.eval.stats import exact_mcnemar
+
+    assert exact_mcnemar(0, 0) == 1.0 and exact_mcnemar(3, 3) == 1.0
+    assert exact_mcnemar(7, 4) == pytest.approx(2 * (1 + 11 + 55 + 165 + 330) / 2**11)  # 0.549
+    assert exact_mcnemar(10, 0) == pytest.approx(2 / 2**10) and exact_mcnemar(0, 10) == exact_mcnemar(10, 0)
+    with pytest.raises(ValueError, match="discordant counts"):
+        exact_mcnemar(-1, 2)

@@ -7,6 +7,7 @@ source: [so101]
 targets: [ur5, kinova, z1]
 models: [ra, vf_state]
 control:                        # the demo's controllers, planner and task, on each target
+  robots: [kinova, z1]          # the UR5 column is prediction only here
   task: push
   episodes: 20
   steps: 10

@@ -256,6 +256,10 @@ def rac_register_costs(register):
     raise Abort("stop everything")
 """
 
+# As a program run from a terminal: Ctrl-C interrupts even when the tests run as a background job,
+# which starts its children with SIGINT ignored.
+CTRL_C_ABLE = "import signal; signal.signal(signal.SIGINT, signal.default_int_handler); "
+
 PRESSES_CTRL_C_ON_IMPORT = """
 import os, signal, time
 os.kill(os.getpid(), signal.SIGINT)  # what the terminal does when the user presses Ctrl-C
@@ -295,7 +299,7 @@ def test_ctrl_c_while_plugins_load_still_stops(tmp_path: Path, site) -> None:
     env = site(dist)
     started = time.monotonic()
     run = subprocess.run(
-        [sys.executable, "-c", "from rac_core.plugins import get_host; get_host(); print('carried on')"],
+        [sys.executable, "-c", CTRL_C_ABLE + "from rac_core.plugins import get_host; get_host(); print('carried on')"],
         capture_output=True, text=True, env={**os.environ, **env}, timeout=60,
     )
     assert time.monotonic() - started < 25, "Ctrl-C must interrupt the plugin's import, not wait for it"

@@ -66,6 +66,9 @@ def main() -> int:
     parser.add_argument("--shard", default="0/1")
     parser.add_argument("--file-size-limit", type=int, default=None)
     args = parser.parse_args()
+    # As `rac collect` in a terminal: Ctrl-C interrupts even when the tests run as a background job,
+    # which starts its children with SIGINT ignored.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     if args.file_size_limit is not None:
         try:
             collect(LimitsFileSize(args.file_size_limit), 6, args.out, episodes_per_shard=6, workers=1, progress=False)

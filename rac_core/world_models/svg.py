@@ -20,6 +20,11 @@ Per transition t -> t+1 (latent maps h x w = 6 x 8 for 48 x 64 images in both pr
     rgb, alpha   = decoder(tanh(out_t), skips_t)
     frame_t+1    = alpha * rgb + (1 - alpha) * frame_t      (then MaskRobot for ``ra``)
 
+With ``inpaint_hidden`` the ``ra`` kind composites over frame_t with its robot pixels filled from the
+world around them (:func:`push_pull_inpaint`) rather than over black: a pixel the robot uncovers then
+starts from its surroundings' colour, whatever the robot's shape, and the decoder only has to
+correct it. The encoder still reads the frame with its robot pixels zeroed.
+
 The posterior encodes the *target* frame t+1 (SVG's q(z_t | x_1..t)); the target's encoder input
 uses its own mask in both mask slots, since the mask after it is not known at the last step.
 Training samples z from the posterior; rollouts use the prior, its mean when deterministic.
@@ -27,7 +32,7 @@ Training samples z from the posterior; rollouts use the prior, its mean when det
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import MISSING, asdict, dataclass, fields
 from typing import Any, Literal, NamedTuple
 
 import torch
@@ -45,6 +50,7 @@ __all__ = [
     "SVGSpec",
     "SVGOptions",
     "make_spec",
+    "push_pull_inpaint",
     "SVG",
     "TrainOutput",
 ]
@@ -124,6 +130,10 @@ class SVGSpec:
             unfold after the last decoder level), so no convolution runs at full resolution; the
             latent is then H / 2^L x W / 2^L. Full-resolution convolutions with few channels are the
             slowest layers on a CPU; compositing over the previous frame keeps full-resolution detail.
+        inpaint_hidden: robot-aware only: composite over the previous frame with its robot pixels
+            filled from the visible world around them (:func:`push_pull_inpaint`) instead of over black,
+            so that pixels the robot uncovers default to their surroundings whatever the robot's
+            shape. False in checkpoints written before the option existed.
     """
 
     image_size: tuple[int, int]
@@ -139,17 +149,20 @@ class SVGSpec:
     latent_dim: int
     latent_layers: int
     space_to_depth: bool = False
+    inpaint_hidden: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "image_size", tuple(int(v) for v in self.image_size))
         object.__setattr__(self, "channels", tuple(int(c) for c in self.channels))
         if len(self.channels) < 2:
             raise ValueError(f"channels needs at least 2 levels, got {self.channels}")
-        positive = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("robot_aware", "state_dim", "space_to_depth")}
+        positive = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("robot_aware", "state_dim", "space_to_depth", "inpaint_hidden")}
         for name, value in positive.items():
             values = value if isinstance(value, tuple) else (value,)
             if any(v < 1 for v in values):
                 raise ValueError(f"SVG {name} must be positive, got {value}")
+        if self.inpaint_hidden and not self.robot_aware:
+            raise ValueError("inpaint_hidden needs a robot-aware spec: without masks no pixel is hidden")
         if self.state_dim not in (0, STATE_DIM):
             raise ValueError(f"state_dim must be 0 or {STATE_DIM}, got {self.state_dim}")
         factor = self.downsampling
@@ -195,7 +208,8 @@ class SVGSpec:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "SVGSpec":
         names = {f.name for f in fields(cls)}
-        unknown, missing = set(data) - names, names - set(data)
+        optional = {f.name for f in fields(cls) if f.default is not MISSING}  # added after the first checkpoints
+        unknown, missing = set(data) - names, names - set(data) - optional
         if unknown or missing:
             raise ValueError(f"SVG spec fields: unknown {sorted(unknown)}, missing {sorted(missing)}")
         return cls(**data)
@@ -208,6 +222,7 @@ class SVGOptions(BaseModel):
         preset: ``cpu`` (small, fast) or ``paper`` (the paper's sizes).
         channels, convs_per_block, g_dim, z_dim, predictor_dim, predictor_layers, latent_dim,
             latent_layers, space_to_depth: see :class:`SVGSpec`.
+        inpaint_hidden: see :class:`SVGSpec`; applies to the robot-aware kinds, ignored by the others.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -222,6 +237,7 @@ class SVGOptions(BaseModel):
     latent_dim: int | None = Field(None, ge=1)
     latent_layers: int | None = Field(None, ge=1)
     space_to_depth: bool | None = None
+    inpaint_hidden: bool = False
 
     def sizes(self) -> dict[str, Any]:
         """The preset's sizes with the overrides applied."""
@@ -243,6 +259,7 @@ def make_spec(kind: str, options: SVGOptions, image_size: tuple[int, int], actio
         action_dim=action_dim,
         robot_aware=variant.robot_aware,
         state_dim=STATE_DIM if variant.uses_state else 0,
+        inpaint_hidden=options.inpaint_hidden and variant.robot_aware,
         **options.sizes(),
     )
 
@@ -277,6 +294,36 @@ class Encoder(nn.Module):
             x = level(x)
             skips.append(x)
         return self.head(x), skips
+
+
+def push_pull_inpaint(image: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
+    """Hidden pixels replaced by a push-pull average of the visible pixels around them.
+
+    The visible pixels are averaged down an image pyramid (2 x 2 per level) and the coarse
+    averages pulled back up, each level keeping its own average where its cell is partly visible
+    (weighted by the visible share), so a hole takes the colour of its nearest surroundings and a
+    large hole a smooth blend of them. Visible pixels are returned unchanged.
+
+    Args:
+        image: [N, C, H, W].
+        keep: [N, 1, H, W] float, 1 where visible, 0 where hidden.
+
+    Returns:
+        [N, C, H, W]; all zeros where nothing is visible at all.
+    """
+    weighted, weight = image * keep, keep
+    levels = []
+    while min(weight.shape[-2:]) > 1:
+        levels.append((weighted, weight))
+        weighted = F.avg_pool2d(weighted, 2, ceil_mode=True)
+        weight = F.avg_pool2d(weight, 2, ceil_mode=True)
+    # weighted / weight is the visible mean of a cell; the blend weighted + (1 - weight) * coarser
+    # keeps that mean in proportion to the visible share and takes the rest from the coarser level.
+    estimate = weighted / weight.clamp(min=1e-6)
+    for weighted, weight in reversed(levels):
+        coarse = F.interpolate(estimate, size=weight.shape[-2:], mode="nearest")
+        estimate = weighted + (1.0 - weight) * coarse
+    return estimate
 
 
 def _upsample2(x: torch.Tensor) -> torch.Tensor:
@@ -427,15 +474,30 @@ class SVG(nn.Module):
         v = torch.cat(parts, 1)
         return v[:, :, None, None].expand(-1, -1, *self.spec.latent_size)
 
-    def _decode(self, h: torch.Tensor, skips: list[torch.Tensor], frame: torch.Tensor, keep: torch.Tensor | None) -> torch.Tensor:
-        """Composite the decoder's RGB over ``frame`` with its alpha; zero future robot pixels (``keep`` = 1 - mask)."""
+    def _inpaint(self, frame: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
+        """:func:`push_pull_inpaint` in the working layout: frame [N, 3k, H', W'], keep [N, k, H', W']."""
+        if not self.spec.space_to_depth:
+            return push_pull_inpaint(frame, keep)
+        image = F.pixel_shuffle(frame, 2)
+        return F.pixel_unshuffle(push_pull_inpaint(image, F.pixel_shuffle(keep, 2)), 2)
+
+    def _decode(
+        self, h: torch.Tensor, skips: list[torch.Tensor], frame: torch.Tensor, keep_now: torch.Tensor | None, keep_next: torch.Tensor | None
+    ) -> torch.Tensor:
+        """Composite the decoder's RGB over ``frame`` with its alpha; zero future robot pixels.
+
+        ``keep_now`` / ``keep_next`` = 1 - the robot mask of ``frame`` / of the predicted frame
+        (None for the kinds without masks); with ``inpaint_hidden`` the frame's robot pixels are filled
+        before compositing.
+        """
         k = self.spec.subpixels
         logits = self.decoder(torch.tanh(h), skips)
         rgb = torch.sigmoid(logits[:, : 3 * k]).unflatten(1, (3, k))
         alpha = torch.sigmoid(logits[:, 3 * k :]).unsqueeze(1)
-        out = alpha * rgb + (1.0 - alpha) * frame.unflatten(1, (3, k))
-        if keep is not None:
-            out = out * keep.unsqueeze(1)
+        base = self._inpaint(frame, keep_now) if self.spec.inpaint_hidden else frame
+        out = alpha * rgb + (1.0 - alpha) * base.unflatten(1, (3, k))
+        if keep_next is not None:
+            out = out * keep_next.unsqueeze(1)
         return out.flatten(1, 2)
 
     def _check(self, actions: torch.Tensor, masks: torch.Tensor | None, states: torch.Tensor | None) -> None:
@@ -505,10 +567,14 @@ class SVG(nn.Module):
             noise = torch.randn(mu_q.shape, generator=generator, device=mu_q.device, dtype=mu_q.dtype)
             z = mu_q + (0.5 * logvar_q).exp() * noise
             h, s_pred = self.predictor(torch.cat([g, cond, z], 1), s_pred)
-            frame = self._decode(h, skips, frame, None if keep is None else keep[:, t + 1])
+            frame = self._decode(h, skips, frame, *self._keep_pair(keep, t))
             predictions.append(frame)
             kls.append(_gaussian_kl(mu_q, logvar_q, mu_p, logvar_p))
         return TrainOutput(self._unfold(torch.stack(predictions, 1)), torch.stack(kls, 1))
+
+    @staticmethod
+    def _keep_pair(keep: torch.Tensor | None, t: int) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        return (None, None) if keep is None else (keep[:, t], keep[:, t + 1])
 
     @staticmethod
     def _mask_pair(mask: torch.Tensor | None, t: int) -> tuple[torch.Tensor | None, torch.Tensor | None]:
@@ -561,6 +627,6 @@ class SVG(nn.Module):
             else:
                 z = mu_p
             h, s_pred = self.predictor(torch.cat([g, cond, z], 1), s_pred)
-            frame = self._decode(h, skips, frame, None if keep is None else keep[:, t + 1])
+            frame = self._decode(h, skips, frame, *self._keep_pair(keep, t))
             predictions.append(frame)
         return self._unfold(torch.stack(predictions, 1))

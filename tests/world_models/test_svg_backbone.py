@@ -3,7 +3,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from rac_core.world_models.svg import PRESETS, SVG, SVGOptions, SVGSpec, make_spec
+from rac_core.world_models.svg import PRESETS, SVG, SVGOptions, SVGSpec, make_spec, push_pull_inpaint
 
 TINY = SVGOptions(channels=(4, 8, 8), g_dim=8, z_dim=2, predictor_dim=8, latent_dim=4)
 W, H, T, N = 64, 48, 3, 4
@@ -159,6 +159,54 @@ def test_spec_validation_and_round_trip() -> None:
     spec = make_spec("vf_state", TINY, (64, 48), 5)
     assert SVGSpec.from_dict(spec.to_dict()) == spec
     assert spec.state_dim == 5 and not spec.robot_aware
+
+
+def test_inpaint_hidden_keeps_visible_pixels_and_takes_the_nearest_colour_for_a_hole() -> None:
+    image = torch.zeros(1, 3, H, W)
+    image[..., : W // 2] = 0.2  # left half dark, right half light
+    image[..., W // 2 :] = 0.9
+    keep = torch.ones(1, 1, H, W)
+    keep[..., 10:38, 20:44] = 0  # a hole across the boundary
+    filled = push_pull_inpaint(image, keep)
+    assert torch.equal(filled * keep, image * keep)
+    assert abs(float(filled[0, 0, 24, 21]) - 0.2) < 0.05 and abs(float(filled[0, 0, 24, 42]) - 0.9) < 0.05
+    uniform = torch.full((2, 3, H, W), 0.6)
+    assert torch.allclose(push_pull_inpaint(uniform, keep.expand(2, -1, -1, -1)), uniform, atol=1e-5)
+    assert float(push_pull_inpaint(uniform, torch.zeros(2, 1, H, W)).abs().max()) == 0.0  # nothing visible: nothing to copy
+
+
+@pytest.mark.parametrize("space_to_depth", [False, True])
+def test_inpaint_hidden_gives_uncovered_pixels_their_surroundings(space_to_depth: bool) -> None:
+    """With the decoder's alpha shut (copy the previous frame), what the moving robot uncovers is
+    black without the option and the table's colour with it; robot pixels stay black either way."""
+    images, actions, masks, states = inputs()
+    images[:] = 0.6  # an empty uniform table
+    uncovered = masks[:, 0] & ~masks[:, 1]
+    for fill in (False, True):
+        torch.manual_seed(0)
+        options = SVGOptions(channels=(4, 8, 8), g_dim=8, z_dim=2, predictor_dim=8, latent_dim=4, space_to_depth=space_to_depth, inpaint_hidden=fill)
+        model = SVG(make_spec("ra", options, (W, H), 2)).eval()
+        k = model.spec.subpixels
+        with torch.no_grad():
+            model.decoder.out.weight.zero_()
+            model.decoder.out.bias[3 * k :] = -30.0  # alpha = 0: every pixel copies the (filled) previous frame
+            frames = model.rollout(images[:, 0], actions, masks, states)
+        first = frames[:, 0, 0]
+        assert float(first[masks[:, 1]].abs().max()) == 0.0
+        expected = 0.6 if fill else 0.0
+        assert torch.allclose(first[uncovered], torch.full_like(first[uncovered], expected), atol=1e-4)
+
+
+def test_inpaint_hidden_is_robot_aware_only_and_old_specs_load_without_it() -> None:
+    assert make_spec("ra", SVGOptions(inpaint_hidden=True), (W, H), 2).inpaint_hidden
+    assert not make_spec("vf_state", SVGOptions(inpaint_hidden=True), (W, H), 2).inpaint_hidden
+    with pytest.raises(ValueError, match="inpaint_hidden needs a robot-aware spec"):
+        SVGSpec(**{**make_spec("vf", TINY, (W, H), 2).to_dict(), "inpaint_hidden": True})
+    old = make_spec("ra", TINY, (W, H), 2).to_dict()
+    del old["inpaint_hidden"]  # a checkpoint written before the option
+    assert SVGSpec.from_dict(old).inpaint_hidden is False
+    with pytest.raises(ValueError, match="missing"):
+        SVGSpec.from_dict({k: v for k, v in old.items() if k != "g_dim"})
 
 
 def test_cpu_preset_is_small_and_paper_preset_matches_the_paper() -> None:

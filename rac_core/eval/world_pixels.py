@@ -2,7 +2,7 @@
 
 A robot-agnostic world model should predict the world equally well whichever robot moves in it.
 The world PSNR of :mod:`rac_core.eval.prediction` mixes pixels of very different difficulty, so
-this breakdown scores each prediction on four subsets of a target frame's world pixels:
+this breakdown scores each prediction on five subsets of a target frame's world pixels:
 
 * ``world``: every world pixel of the target (the prediction table's world PSNR);
 * ``seen``: world in the target and in the start frame: visible when the prediction starts, so
@@ -10,8 +10,14 @@ this breakdown scores each prediction on four subsets of a target frame's world 
 * ``disoccluded``: world in the target but robot in the start frame: hidden behind the robot
   when the prediction starts, so no model given one context frame can know them, and a larger
   robot uncovers more of them;
-* ``away``: ``seen`` pixels more than ``margin`` pixels from the robot in both frames: far from
-  anything robot-coloured (anti-aliased mask borders) and from the hand's contacts.
+* ``near``: ``seen`` pixels within ``margin`` pixels of the robot in either frame: where
+  anti-aliased mask borders blend the robot's colour into world pixels, and where the hand
+  touches things;
+* ``away``: the other ``seen`` pixels, more than ``margin`` pixels from the robot in both frames.
+
+Mean PSNR per set says how hard a set is; where a model's error comes from is each set's share of
+the squared error summed over all world pixels (``error_share``), since a set covering 3 % of the
+image at 18 dB can outweigh one covering 70 % at 45 dB.
 
 Beside the learned models, :class:`CopyStart` predicts the start frame for every step: what "no
 change" scores, the floor a world model must beat on the pixels that do not move.
@@ -36,7 +42,7 @@ from rac_core.io import atomic_write_text
 
 __all__ = ["PIXEL_SETS", "CopyStart", "WorldPixelResults", "pixel_sets", "world_pixel_breakdown"]
 
-PIXEL_SETS = ("world", "seen", "disoccluded", "away")
+PIXEL_SETS = ("world", "seen", "disoccluded", "near", "away")
 
 
 class CopyStart:
@@ -63,7 +69,8 @@ def pixel_sets(masks: torch.Tensor, margin: int = 2) -> dict[str, torch.Tensor]:
 
     Args:
         masks: [N, T+1, H, W] bool robot masks, start frame first.
-        margin: pixels kept from the robot for ``away`` (a square neighbourhood, >= 0).
+        margin: pixels from the robot that make a seen pixel ``near`` rather than ``away`` (a
+            square neighbourhood, >= 0).
 
     Returns:
         name -> [N, T, H, W] bool.
@@ -75,13 +82,10 @@ def pixel_sets(masks: torch.Tensor, margin: int = 2) -> dict[str, torch.Tensor]:
     robot = masks.bool()
     start, target = robot[:, :1].expand_as(robot[:, 1:]), robot[:, 1:]
     world = ~target
-    near = _grow(robot, margin)
-    return {
-        "world": world,
-        "seen": world & ~start,
-        "disoccluded": world & start,
-        "away": ~near[:, 1:] & ~near[:, :1].expand_as(near[:, 1:]),
-    }
+    grown = _grow(robot, margin)
+    seen = world & ~start
+    away = ~grown[:, 1:] & ~grown[:, :1].expand_as(grown[:, 1:])
+    return {"world": world, "seen": seen, "disoccluded": world & start, "near": seen & ~away, "away": away}
 
 
 def _grow(masks: torch.Tensor, margin: int) -> torch.Tensor:
@@ -101,30 +105,32 @@ class WorldPixelResults:
         psnr: model -> dataset -> pixel set -> mean PSNR (dB) over sequences (a sequence's PSNR is
             the mean over its steps that have pixels of the set; sequences with none are left out).
         share: dataset -> pixel set -> mean fraction of the image's pixels in the set.
+        error_share: model -> dataset -> pixel set -> the set's share of the squared error summed
+            over every world pixel of every scored frame (``world`` is 1).
         sequences: dataset -> number of sequences scored.
         margin: the ``away`` margin, pixels.
     """
 
     psnr: dict[str, dict[str, dict[str, float]]]
     share: dict[str, dict[str, float]]
+    error_share: dict[str, dict[str, dict[str, float]]]
     sequences: dict[str, int]
     margin: int
 
     def to_dict(self) -> dict:
-        return {"psnr": self.psnr, "share": self.share, "sequences": self.sequences, "margin": self.margin}
+        return {"psnr": self.psnr, "share": self.share, "error_share": self.error_share, "sequences": self.sequences, "margin": self.margin}
 
     def to_markdown(self) -> str:
         datasets = list(self.sequences)
         head = "| model | " + " | ".join(f"{d}: {s}" for d in datasets for s in PIXEL_SETS) + " |"
-        lines = [
-            f"# World-pixel PSNR by pixel set (dB; `away`: more than {self.margin} px from the robot)",
-            "",
-            head,
-            "|---" * (1 + len(datasets) * len(PIXEL_SETS)) + "|",
-        ]
+        rule = "|---" * (1 + len(datasets) * len(PIXEL_SETS)) + "|"
+        lines = [f"# World-pixel PSNR by pixel set (dB; `near`: within {self.margin} px of the robot)", "", head, rule]
         for model, per_ds in self.psnr.items():
             lines.append(f"| {model} | " + " | ".join(_db(per_ds[d][s]) for d in datasets for s in PIXEL_SETS) + " |")
         lines.append("| share of the image | " + " | ".join(f"{100 * self.share[d][s]:.1f} %" for d in datasets for s in PIXEL_SETS) + " |")
+        lines += ["", "Share of the world's squared error:", "", head, rule]
+        for model, per_ds in self.error_share.items():
+            lines.append(f"| {model} | " + " | ".join(f"{100 * per_ds[d][s]:.0f} %" for d in datasets for s in PIXEL_SETS) + " |")
         return "\n".join(lines) + "\n"
 
 
@@ -157,11 +163,13 @@ def world_pixel_breakdown(
         raise ValueError("world_pixel_breakdown needs at least one model and one dataset")
     device = torch.device(device)
     scores: dict[str, dict[str, dict[str, float]]] = {name: {} for name in models}
+    error_share: dict[str, dict[str, dict[str, float]]] = {name: {} for name in models}
     share: dict[str, dict[str, float]] = {}
     counts: dict[str, int] = {}
     for ds_name, dataset in datasets.items():
         size = len(dataset) if max_sequences is None else min(len(dataset), max_sequences)
         values: dict[str, dict[str, list[torch.Tensor]]] = {name: {s: [] for s in PIXEL_SETS} for name in models}
+        squared: dict[str, dict[str, float]] = {name: dict.fromkeys(PIXEL_SETS, 0.0) for name in models}
         shares: dict[str, list[torch.Tensor]] = {s: [] for s in PIXEL_SETS}
         for batch in DataLoader(Subset(dataset, range(size)), batch_size=batch_size, shuffle=False):
             images = to_model(batch["images"]).to(device)
@@ -173,13 +181,17 @@ def world_pixel_breakdown(
                 shares[s].append(keep.float().mean((-2, -1)).mean(1))
             for name, model in models.items():
                 frames = model.predict_sequences(images[:, 0], actions, masks, states, sample=False).to(device).float()
+                error = (frames - images[:, 1:]).square().sum(2)  # [N, T, H, W]
                 for s, keep in sets.items():
                     values[name][s].append(psnr(frames, images[:, 1:], ~keep).nanmean(1))
+                    squared[name][s] += float(error[keep].double().sum())
         counts[ds_name] = size
         share[ds_name] = {s: float(torch.cat(v).mean()) for s, v in shares.items()}
         for name in models:
             scores[name][ds_name] = {s: _nanmean(torch.cat(v)) for s, v in values[name].items()}
-    results = WorldPixelResults(psnr=scores, share=share, sequences=counts, margin=margin)
+            total = squared[name]["world"]
+            error_share[name][ds_name] = {s: (e / total if total > 0 else math.nan) for s, e in squared[name].items()}
+    results = WorldPixelResults(psnr=scores, share=share, error_share=error_share, sequences=counts, margin=margin)
     if out_dir is not None:
         out = Path(out_dir)
         atomic_write_text(out / "world_pixels.json", json.dumps(results.to_dict(), indent=2) + "\n")

@@ -39,9 +39,10 @@ class SlidingRobot(Dataset):
 def test_the_sets_partition_the_world_pixels() -> None:
     masks = SlidingRobot().masks
     sets = pixel_sets(masks, margin=1)
-    world, seen, hidden, away = (sets[s] for s in PIXEL_SETS)
+    world, seen, hidden, near, away = (sets[s] for s in PIXEL_SETS)
     assert torch.equal(seen | hidden, world) and not (seen & hidden).any()
-    assert not (away & ~seen).any() and away.sum() < seen.sum()
+    assert torch.equal(near | away, seen) and not (near & away).any()
+    assert away.sum() < seen.sum() and near.any()
     assert hidden[:, 0].sum() == masks.shape[0] * 8 * 3  # the first step uncovers 3 of the robot's 4 columns
     assert torch.equal(pixel_sets(masks, margin=0)["away"], seen)
 
@@ -52,8 +53,10 @@ def test_copying_the_start_frame_is_exact_where_the_world_was_seen() -> None:
     data = SlidingRobot()
     results = world_pixel_breakdown({"copy": CopyStart()}, {"slide": data}, margin=1)
     scores = results.psnr["copy"]["slide"]
-    assert scores["seen"] == scores["away"] == PSNR_CAP_DB
+    assert scores["seen"] == scores["near"] == scores["away"] == PSNR_CAP_DB
     assert scores["disoccluded"] < 15.0 and scores["world"] < scores["seen"]
+    errors = results.error_share["copy"]["slide"]  # all of the error is where the robot stood
+    assert errors["world"] == 1.0 and math.isclose(errors["disoccluded"], 1.0) and errors["seen"] == errors["away"] == 0.0
     share = results.share["slide"]
     assert math.isclose(share["seen"] + share["disoccluded"], share["world"], rel_tol=1e-6)
     assert math.isclose(share["world"], 1.0 - 32 / (H * W), rel_tol=1e-6)
@@ -64,6 +67,7 @@ def test_results_are_written_as_json_and_markdown(tmp_path: Path) -> None:
     assert results.sequences == {"slide": 2}
     table = (tmp_path / "world_pixels.md").read_text()
     assert "| copy | " in table and "slide: disoccluded" in table and "share of the image" in table
+    assert "Share of the world's squared error" in table and "slide: near" in table
     assert (tmp_path / "world_pixels.json").is_file()
 
 

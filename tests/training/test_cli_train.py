@@ -43,7 +43,7 @@ def test_train_resume_and_finetune_from_the_cli(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["evaluate", "world-pixels", "--model", f"ra={run / 'checkpoint.pt'}", "--data", f"synthetic={data}",
                                       "--out", str(pixels), "--max-sequences", "4", "--margin", "1"])
     assert result.exit_code == 0, result.output
-    assert "| ra | " in result.output and "| copy start frame | " in result.output and "synthetic: disoccluded" in result.output
+    assert "| ra | " in result.output and "| copy start frame | " in result.output and "synthetic: disoccluded" in result.output and "synthetic: near" in result.output
     saved = json.loads((pixels / "world_pixels.json").read_text())
     assert set(saved["psnr"]) == {"ra", "copy start frame"} and saved["sequences"] == {"synthetic": 4} and saved["margin"] == 1
 

@@ -35,6 +35,10 @@ class CemConfig(ComponentConfig):
         min_samples: smallest population population_decay may shrink to (None: ``elites``).
         keep_best: iCEM: add the current mean and the best sequence so far to each iteration's
             population, and return the best sequence evaluated in this step instead of the final mean.
+        stay: add the motionless sequence (zero displacement, clipped to the bounds) to the first
+            iteration's population and return it when no sequence evaluated in the step scores
+            lower: the robot holds still rather than act on a plan its model does not predict to be
+            better, e.g. once the object is at its goal (closed-loop pushing otherwise overshoots).
     """
 
     kind: str = "cem"
@@ -49,6 +53,7 @@ class CemConfig(ComponentConfig):
     population_decay: float = Field(1.0, gt=0.0, le=1.0)
     min_samples: int | None = Field(None, ge=1)
     keep_best: bool = False
+    stay: bool = False
 
     @model_validator(mode="after")
     def _check_sizes(self) -> "CemConfig":

@@ -18,7 +18,8 @@ class CemPlanner(SeededPlanner):
     Each iteration draws ``config.population(i)`` sequences ``mean + std * noise`` clipped to the
     bounds, adds the carried-over elites (and with ``keep_best`` the mean and the best so far),
     scores them with the objective in one batch and refits mean and std to the ``elites`` best. The
-    returned plan is the final mean, or with ``keep_best`` the best sequence evaluated in this step.
+    returned plan is the final mean, or with ``keep_best`` the best sequence evaluated in this step;
+    with ``stay`` the motionless sequence, evaluated in the first iteration, when nothing beat it.
 
     Args:
         config: validated settings.
@@ -46,6 +47,7 @@ class CemPlanner(SeededPlanner):
         std = (cfg.init_std * (high - low)).expand(self.horizon, -1)
         keep = round(cfg.carry_over * cfg.elites)
         best, best_cost = None, float("inf")
+        still = torch.zeros_like(prior).clamp(low, high).unsqueeze(0) if cfg.stay else None
         for iteration in range(cfg.iterations):
             noise = coloured_noise(
                 cfg.population(iteration),
@@ -59,6 +61,8 @@ class CemPlanner(SeededPlanner):
             candidates = [torch.clamp(mean + std * noise, low, high)]
             if carried is not None:
                 candidates.append(carried)
+            if still is not None and iteration == 0:
+                candidates.append(still)
             if cfg.keep_best:
                 # The mean itself is a candidate: on smooth objectives it beats every single sample.
                 candidates.append(mean.unsqueeze(0))
@@ -73,4 +77,6 @@ class CemPlanner(SeededPlanner):
                 best, best_cost = elites[0].clone(), float(costs[order[0]])
             carried = elites[:keep] if keep else None
         self._mean, self._carry = mean, carried
+        if still is not None and best is not None and torch.equal(best, still[0]):
+            return best
         return best if cfg.keep_best and best is not None else mean.clone()

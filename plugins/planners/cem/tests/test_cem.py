@@ -136,6 +136,30 @@ def test_keep_best_changes_the_result():
     assert not torch.equal(plain, best)
 
 
+def test_stay_holds_still_when_nothing_beats_the_motionless_plan():
+    """At the goal (cost minimal at zero displacement) a small budget's samples all score worse than
+    not moving: ``stay`` returns exactly zero, plain CEM a noisy mean."""
+    at_goal = quadratic(torch.zeros(5, 2))
+    objective = RecordingObjective(at_goal)
+    plan = CemPlanner(CemConfig(samples=30, elites=5, iterations=3, stay=True)).plan(objective, BOUNDS)
+    assert torch.equal(plan, torch.zeros(5, 2))
+    assert [len(actions) for actions in objective.batches] == [31, 30, 30]  # the still plan joins the first only
+    torch.testing.assert_close(objective.batches[0][30], torch.zeros(5, 2))
+    assert not torch.equal(CemPlanner(CemConfig(samples=30, elites=5, iterations=3)).plan(at_goal, BOUNDS), torch.zeros(5, 2))
+
+
+def test_stay_plans_as_usual_when_moving_is_better():
+    objective = RecordingObjective(quadratic(_target()))
+    plan = CemPlanner(CemConfig(samples=50, elites=10, iterations=3, stay=True)).plan(objective, BOUNDS)
+    costs, batch = objective.costs[-1], objective.batches[-1]
+    torch.testing.assert_close(plan, batch[torch.topk(costs, 10, largest=False).indices].mean(0))
+    # bounds without zero: the still plan is the nearest sequence within them
+    shifted = ActionBounds(torch.tensor([0.01, -0.05]), torch.tensor([0.05, 0.05]))
+    recorded = RecordingObjective(quadratic(torch.zeros(5, 2)))
+    CemPlanner(CemConfig(samples=30, elites=5, iterations=1, stay=True)).plan(recorded, shifted)
+    torch.testing.assert_close(recorded.batches[0][30], torch.tensor([[0.01, 0.0]]).expand(5, 2))
+
+
 def test_warm_start_shifts_the_previous_plan():
     planner = CemPlanner(CemConfig(samples=4000, elites=100, iterations=3, init_std=0.1))
     first = planner.plan(quadratic(_target()), BOUNDS)

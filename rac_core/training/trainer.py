@@ -351,7 +351,7 @@ class _Run:
         )
         target = batch.images[:, 1:]
         if spec.robot_aware:
-            l1 = world_l1(out.predictions, target, masks[:, 1:]).mean()
+            l1 = world_l1(out.predictions, target, self.network.robot_masks(masks[:, 1:])).mean()
         else:
             l1 = image_l1(out.predictions, target).mean()
         kl = out.kl.mean()

@@ -13,6 +13,7 @@ state and the future states come from one normaliser.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Literal
 
@@ -118,7 +119,11 @@ class LearnedWorldModel:
         return torch.cat([pose, state.gripper.reshape(1).to(pose)])
 
     def predict(self, observation: Observation, actions: torch.Tensor, robot: RobotRollout) -> Prediction:
-        """Images ``[B, T, V, 3, H, W]`` for ``actions [B, T, A]`` (robot-aware kinds: robot pixels zeroed)."""
+        """Images ``[B, T, V, 3, H, W]`` for ``actions [B, T, A]`` (robot-aware kinds: robot pixels zeroed).
+
+        With a ``mask_margin`` the prediction's ``robot.masks`` are the grown masks the network
+        zeroed, so a cost that skips robot pixels skips the same ones.
+        """
         images = observation.images
         width, height = self.image_size
         if images.ndim != 4 or tuple(images.shape[1:]) != (height, width, 3):
@@ -150,6 +155,9 @@ class LearnedWorldModel:
                 generator=self._generator,
             )
         frames = frames.unflatten(0, (batch, views)).transpose(1, 2)  # [B, T, V, 3, H, W]
+        if self.spec.mask_margin:
+            # The pixels the network counts as robot are zeroed in the frames: costs must skip them too.
+            robot = replace(robot, masks=self.network.robot_masks(robot.masks))
         return Prediction(images=frames, robot=robot)
 
     def _masks(self, observation: Observation, robot: RobotRollout, batch: int, steps: int, views: int) -> torch.Tensor:

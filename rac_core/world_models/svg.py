@@ -59,6 +59,8 @@ Kind = Literal["ra", "vf", "vf_state"]
 KINDS: tuple[Kind, ...] = ("ra", "vf", "vf_state")
 STATE_DIM = 5
 """Normalised end-effector state: x, y, z in [0, 1] by the workspace, yaw, gripper."""
+MAX_MASK_MARGIN = 8
+"""Largest ``mask_margin`` in pixels: wider would hide most of a 64 x 48 image behind an arm."""
 
 
 @dataclass(frozen=True)
@@ -134,6 +136,9 @@ class SVGSpec:
             filled from the visible world around them (:func:`push_pull_inpaint`) instead of over black,
             so that pixels the robot uncovers default to their surroundings whatever the robot's
             shape. False in checkpoints written before the option existed.
+        mask_margin: robot-aware only: pixels within this many pixels of a robot mask count as
+            robot (inputs, predictions and the world-pixel loss), since antialiasing blends the
+            robot's colour into the pixels along its silhouette; 0 uses the masks as given.
     """
 
     image_size: tuple[int, int]
@@ -150,19 +155,22 @@ class SVGSpec:
     latent_layers: int
     space_to_depth: bool = False
     inpaint_hidden: bool = False
+    mask_margin: int = 0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "image_size", tuple(int(v) for v in self.image_size))
         object.__setattr__(self, "channels", tuple(int(c) for c in self.channels))
         if len(self.channels) < 2:
             raise ValueError(f"channels needs at least 2 levels, got {self.channels}")
-        positive = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("robot_aware", "state_dim", "space_to_depth", "inpaint_hidden")}
+        positive = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("robot_aware", "state_dim", "space_to_depth", "inpaint_hidden", "mask_margin")}
         for name, value in positive.items():
             values = value if isinstance(value, tuple) else (value,)
             if any(v < 1 for v in values):
                 raise ValueError(f"SVG {name} must be positive, got {value}")
         if self.inpaint_hidden and not self.robot_aware:
             raise ValueError("inpaint_hidden needs a robot-aware spec: without masks no pixel is hidden")
+        if not 0 <= self.mask_margin <= MAX_MASK_MARGIN or (self.mask_margin and not self.robot_aware):
+            raise ValueError(f"mask_margin must be 0-{MAX_MASK_MARGIN} pixels and needs a robot-aware spec, got {self.mask_margin}")
         if self.state_dim not in (0, STATE_DIM):
             raise ValueError(f"state_dim must be 0 or {STATE_DIM}, got {self.state_dim}")
         factor = self.downsampling
@@ -222,7 +230,8 @@ class SVGOptions(BaseModel):
         preset: ``cpu`` (small, fast) or ``paper`` (the paper's sizes).
         channels, convs_per_block, g_dim, z_dim, predictor_dim, predictor_layers, latent_dim,
             latent_layers, space_to_depth: see :class:`SVGSpec`.
-        inpaint_hidden: see :class:`SVGSpec`; applies to the robot-aware kinds, ignored by the others.
+        inpaint_hidden, mask_margin: see :class:`SVGSpec`; they apply to the robot-aware kinds and
+            are ignored by the others.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -238,6 +247,7 @@ class SVGOptions(BaseModel):
     latent_layers: int | None = Field(None, ge=1)
     space_to_depth: bool | None = None
     inpaint_hidden: bool = False
+    mask_margin: int = Field(0, ge=0, le=MAX_MASK_MARGIN)
 
     def sizes(self) -> dict[str, Any]:
         """The preset's sizes with the overrides applied."""
@@ -260,6 +270,7 @@ def make_spec(kind: str, options: SVGOptions, image_size: tuple[int, int], actio
         robot_aware=variant.robot_aware,
         state_dim=STATE_DIM if variant.uses_state else 0,
         inpaint_hidden=options.inpaint_hidden and variant.robot_aware,
+        mask_margin=options.mask_margin if variant.robot_aware else 0,
         **options.sizes(),
     )
 
@@ -448,6 +459,15 @@ class SVG(nn.Module):
             return x
         return F.pixel_shuffle(x.flatten(0, -4), 2).unflatten(0, x.shape[:-3])
 
+    def robot_masks(self, masks: torch.Tensor) -> torch.Tensor:
+        """The masks this network treats as robot: bool [..., H, W] grown by ``spec.mask_margin`` pixels."""
+        margin = self.spec.mask_margin
+        if margin == 0:
+            return masks.bool()
+        flat = masks.reshape(-1, 1, *masks.shape[-2:]).to(torch.float32)
+        grown = F.max_pool2d(flat, 2 * margin + 1, stride=1, padding=margin)
+        return grown.reshape(masks.shape) > 0
+
     def _fold_masks(self, masks: torch.Tensor, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
         """Bool masks [N, F, H, W] -> (mask, keep = 1 - mask), each [N, F, k, H', W'] float."""
         mask = self._fold(masks.unsqueeze(-3).to(dtype))
@@ -529,7 +549,7 @@ class SVG(nn.Module):
         Args:
             images: [N, T+1, 3, H, W] float in [0, 1], frames 0..T.
             actions: [N, T, A]; action t takes frame t to t+1.
-            masks: [N, T+1, H, W] bool robot masks (robot-aware models).
+            masks: [N, T+1, H, W] bool robot masks (robot-aware models; grown by ``mask_margin``).
             states: [N, T+1, S] normalised end-effector states (models with state).
             teacher: [N, T] bool; where True the input of step t is ground-truth frame t, else the
                 model's own prediction (scheduled sampling). Column 0 is ignored (always ground
@@ -544,7 +564,7 @@ class SVG(nn.Module):
         frames = self._fold(images)
         mask = keep = None
         if self.spec.robot_aware:
-            mask, keep = self._fold_masks(masks, images.dtype)
+            mask, keep = self._fold_masks(self.robot_masks(masks), images.dtype)
             frames = self._mask_robot(frames, keep)
         # The targets are known in advance: encode all of them in one batch for the posterior.
         targets = frames[:, 1:].flatten(0, 1)
@@ -599,20 +619,22 @@ class SVG(nn.Module):
         Args:
             start: [N, 3, H, W] or [1, 3, H, W] (broadcast) float in [0, 1].
             actions: [N, T, A].
-            masks: [N, T+1, H, W] bool: the start frame's robot mask, then the T future masks.
+            masks: [N, T+1, H, W] bool: the start frame's robot mask, then the T future masks
+                (grown by ``mask_margin`` here).
             states: [N, T+1, S]: the start state, then the T future states.
             sample: draw z from the prior; False uses the prior mean (deterministic).
             generator: source of the prior noise when sampling.
 
         Returns:
-            [N, T, 3, H, W] predicted frames; robot-aware models zero each frame's future robot pixels.
+            [N, T, 3, H, W] predicted frames; robot-aware models zero each frame's future robot pixels
+            (those of :meth:`robot_masks`).
         """
         self._check(actions, masks, states)
         n, steps = actions.shape[:2]
         frame = self._fold(start).expand(n, -1, -1, -1)
         mask = keep = None
         if self.spec.robot_aware:
-            mask, keep = self._fold_masks(masks, start.dtype)
+            mask, keep = self._fold_masks(self.robot_masks(masks), start.dtype)
             frame = self._mask_robot(frame, keep[:, 0])
         predictions = []
         s_pred = s_prior = None

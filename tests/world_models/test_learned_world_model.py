@@ -104,6 +104,17 @@ def test_predict_matches_the_backbone_rollout_with_the_normalised_current_state(
     assert torch.allclose(frames, expected, atol=1e-6)
 
 
+def test_a_mask_margin_zeroes_the_grown_masks_and_hands_them_to_the_cost() -> None:
+    model = build(RAWorldConfig(**TINY, mask_margin=1), views=1)
+    observation, actions, rollout = scene(views=1)
+    prediction = model.predict(observation, actions, rollout)
+    grown = prediction.robot.masks
+    assert grown.shape == rollout.masks.shape and bool((grown >= rollout.masks).all()) and grown.sum() > rollout.masks.sum()
+    ring = grown & ~rollout.masks  # the one-pixel band around each mask: zeroed like the robot itself
+    assert float(prediction.images.permute(0, 1, 2, 4, 5, 3)[ring].abs().max()) == 0.0
+    assert build(RAWorldConfig(**TINY), views=1).predict(observation, actions, rollout).robot is rollout
+
+
 def test_predict_explains_missing_inputs() -> None:
     model = build(RAWorldConfig(**TINY))
     observation, actions, rollout = scene()

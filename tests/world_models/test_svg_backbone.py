@@ -209,6 +209,25 @@ def test_inpaint_hidden_is_robot_aware_only_and_old_specs_load_without_it() -> N
         SVGSpec.from_dict({k: v for k, v in old.items() if k != "g_dim"})
 
 
+def test_mask_margin_grows_the_robot_for_inputs_and_predictions() -> None:
+    images, actions, masks, states = inputs()
+    options = SVGOptions(channels=(4, 8, 8), g_dim=8, z_dim=2, predictor_dim=8, latent_dim=4, mask_margin=2)
+    torch.manual_seed(0)
+    model = SVG(make_spec("ra", options, (W, H), 2)).eval()
+    grown = model.robot_masks(masks)
+    assert grown[0, 0, 18:36, 2:18].all() and not grown[0, 0, 17].any() and not grown[0, 0, :, 19:].any()
+    with torch.inference_mode():
+        frames = model.rollout(images[:, 0], actions, masks, states)
+        repainted = images[:, 0].clone()
+        repainted[:, :, 18:36, 2] = 0.5  # inside the margin: the model must not see it
+        assert torch.equal(frames, model.rollout(repainted, actions, masks, states))
+    assert float(frames.permute(0, 1, 3, 4, 2)[grown[:, 1:]].abs().max()) == 0.0
+    assert torch.equal(network("ra").robot_masks(masks), masks)  # margin 0: as given
+    assert make_spec("vf", options, (W, H), 2).mask_margin == 0
+    with pytest.raises(ValueError, match="mask_margin must be 0-8 pixels and needs a robot-aware spec"):
+        SVGSpec(**{**make_spec("vf", TINY, (W, H), 2).to_dict(), "mask_margin": 1})
+
+
 def test_cpu_preset_is_small_and_paper_preset_matches_the_paper() -> None:
     cpu = SVG(make_spec("ra", SVGOptions(), (64, 48), 2))
     params = sum(p.numel() for p in cpu.parameters())

@@ -399,18 +399,23 @@ def evaluate_world_pixels_command(
     model: list[str] = typer.Option(..., "--model", "-m", help="NAME=CHECKPOINT; repeat for each table row (a copy-the-start-frame row is added)."),
     data: list[str] = typer.Option(..., "--data", "-d", help="NAME=DATASET_DIR; repeat for each dataset."),
     out: Path = typer.Option(..., "--out", "-o", help="Folder for world_pixels.json and world_pixels.md."),
-    margin: int = typer.Option(2, min=0, help="Pixels from the robot that the 'away' set leaves out."),
+    margin: int = typer.Option(2, min=0, help="Pixels from the robot within which a seen pixel is 'near' rather than 'away'."),
+    mask_margin: int | None = typer.Option(
+        None, min=0, help="Grow the recorded masks by this many pixels for every row (default: the largest mask_margin of the models)."
+    ),
     split: str = typer.Option("all", help="Dataset split: all, train or val."),
     max_sequences: int | None = typer.Option(None, min=1, help="Score at most this many sequences per dataset."),
     device: str = typer.Option("cpu"),
 ) -> None:
-    """World-pixel PSNR split by pixel set: seen at the start, disoccluded by the robot, away from it."""
+    """World-pixel PSNR split by pixel set: seen at the start, disoccluded by the robot, near it, away from it."""
     _use_threads()
     from rac_core.eval.world_pixels import CopyStart, world_pixel_breakdown
 
     models, datasets = _models_and_datasets(model, data, split, device, sample=False)
+    if mask_margin is None:
+        mask_margin = max(m.spec.mask_margin for m in models.values())
     models["copy start frame"] = CopyStart()
-    results = world_pixel_breakdown(models, datasets, out, margin=margin, max_sequences=max_sequences, device=device)
+    results = world_pixel_breakdown(models, datasets, out, margin=margin, mask_margin=mask_margin, max_sequences=max_sequences, device=device)
     console.print(results.to_markdown(), soft_wrap=True)
 
 

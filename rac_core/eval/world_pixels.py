@@ -108,7 +108,8 @@ class WorldPixelResults:
         error_share: model -> dataset -> pixel set -> the set's share of the squared error summed
             over every world pixel of every scored frame (``world`` is 1).
         sequences: dataset -> number of sequences scored.
-        margin: the ``away`` margin, pixels.
+        margin: the ``near`` / ``away`` margin, pixels.
+        mask_margin: pixels the recorded robot masks were grown by before forming the sets.
     """
 
     psnr: dict[str, dict[str, dict[str, float]]]
@@ -116,15 +117,24 @@ class WorldPixelResults:
     error_share: dict[str, dict[str, dict[str, float]]]
     sequences: dict[str, int]
     margin: int
+    mask_margin: int = 0
 
     def to_dict(self) -> dict:
-        return {"psnr": self.psnr, "share": self.share, "error_share": self.error_share, "sequences": self.sequences, "margin": self.margin}
+        return {
+            "psnr": self.psnr,
+            "share": self.share,
+            "error_share": self.error_share,
+            "sequences": self.sequences,
+            "margin": self.margin,
+            "mask_margin": self.mask_margin,
+        }
 
     def to_markdown(self) -> str:
         datasets = list(self.sequences)
         head = "| model | " + " | ".join(f"{d}: {s}" for d in datasets for s in PIXEL_SETS) + " |"
         rule = "|---" * (1 + len(datasets) * len(PIXEL_SETS)) + "|"
-        lines = [f"# World-pixel PSNR by pixel set (dB; `near`: within {self.margin} px of the robot)", "", head, rule]
+        grown = f"; robot masks grown by {self.mask_margin} px for every row" if self.mask_margin else ""
+        lines = [f"# World-pixel PSNR by pixel set (dB; `near`: within {self.margin} px of the robot{grown})", "", head, rule]
         for model, per_ds in self.psnr.items():
             lines.append(f"| {model} | " + " | ".join(_db(per_ds[d][s]) for d in datasets for s in PIXEL_SETS) + " |")
         lines.append("| share of the image | " + " | ".join(f"{100 * self.share[d][s]:.1f} %" for d in datasets for s in PIXEL_SETS) + " |")
@@ -144,6 +154,7 @@ def world_pixel_breakdown(
     out_dir: str | Path | None = None,
     *,
     margin: int = 2,
+    mask_margin: int = 0,
     batch_size: int = 64,
     max_sequences: int | None = None,
     device: str | torch.device = "cpu",
@@ -155,6 +166,9 @@ def world_pixel_breakdown(
         datasets: name -> dataset of training-format samples (``images``, ``masks``, ``states``, ``actions``).
         out_dir: where to write ``world_pixels.json`` and ``world_pixels.md``.
         margin: see :func:`pixel_sets`.
+        mask_margin: grow the recorded robot masks by this many pixels before forming the sets, for
+            every model alike, so that models with a ``mask_margin`` (which zero those pixels) and
+            models without are scored on the same pixels. The models still get the recorded masks.
         batch_size: sequences per rollout batch.
         max_sequences: score at most this many sequences per dataset (the first ones).
         device: where rollouts run.
@@ -176,7 +190,7 @@ def world_pixel_breakdown(
             masks = batch["masks"].to(device).bool()
             states = batch["states"].to(device, torch.float32)
             actions = batch["actions"].to(device, torch.float32)
-            sets = pixel_sets(masks, margin)
+            sets = pixel_sets(_grow(masks, mask_margin), margin)
             for s, keep in sets.items():
                 shares[s].append(keep.float().mean((-2, -1)).mean(1))
             for name, model in models.items():
@@ -191,7 +205,7 @@ def world_pixel_breakdown(
             scores[name][ds_name] = {s: _nanmean(torch.cat(v)) for s, v in values[name].items()}
             total = squared[name]["world"]
             error_share[name][ds_name] = {s: (e / total if total > 0 else math.nan) for s, e in squared[name].items()}
-    results = WorldPixelResults(psnr=scores, share=share, error_share=error_share, sequences=counts, margin=margin)
+    results = WorldPixelResults(psnr=scores, share=share, error_share=error_share, sequences=counts, margin=margin, mask_margin=mask_margin)
     if out_dir is not None:
         out = Path(out_dir)
         atomic_write_text(out / "world_pixels.json", json.dumps(results.to_dict(), indent=2) + "\n")

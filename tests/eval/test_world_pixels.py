@@ -62,6 +62,16 @@ def test_copying_the_start_frame_is_exact_where_the_world_was_seen() -> None:
     assert math.isclose(share["world"], 1.0 - 32 / (H * W), rel_tol=1e-6)
 
 
+def test_a_mask_margin_scores_every_row_on_the_grown_masks_world() -> None:
+    data = SlidingRobot()
+    plain = world_pixel_breakdown({"copy": CopyStart()}, {"slide": data}, margin=1)
+    grown = world_pixel_breakdown({"copy": CopyStart()}, {"slide": data}, margin=1, mask_margin=1)
+    assert grown.share["slide"]["world"] < plain.share["slide"]["world"]
+    assert grown.mask_margin == 1 and "grown by 1 px" in grown.to_markdown()
+    # The robot (8 x 4) grown by 1 px is 10 x 6: 60 of the 192 pixels are robot in every frame.
+    assert math.isclose(grown.share["slide"]["world"], 1.0 - 60 / (H * W), rel_tol=1e-6)
+
+
 def test_results_are_written_as_json_and_markdown(tmp_path: Path) -> None:
     results = world_pixel_breakdown({"copy": CopyStart()}, {"slide": SlidingRobot()}, tmp_path, max_sequences=2)
     assert results.sequences == {"slide": 2}

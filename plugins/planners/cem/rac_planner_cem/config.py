@@ -39,6 +39,10 @@ class CemConfig(ComponentConfig):
             iteration's population and return it when no sequence evaluated in the step scores
             lower: the robot holds still rather than act on a plan its model does not predict to be
             better, e.g. once the object is at its goal (closed-loop pushing otherwise overshoots).
+        stay_margin: with ``stay``, the share of the motionless plan's cost a sequence must save to
+            be chosen over it, in [0, 1): a learned model that predicts every candidate about as good
+            as holding still (the object at its goal, pushes through it mispredicted) then holds
+            still instead of acting on noise. 0 moves on any improvement.
     """
 
     kind: str = "cem"
@@ -54,6 +58,7 @@ class CemConfig(ComponentConfig):
     min_samples: int | None = Field(None, ge=1)
     keep_best: bool = False
     stay: bool = False
+    stay_margin: float = Field(0.0, ge=0.0, lt=1.0)
 
     @model_validator(mode="after")
     def _check_sizes(self) -> "CemConfig":

@@ -19,7 +19,8 @@ class CemPlanner(SeededPlanner):
     bounds, adds the carried-over elites (and with ``keep_best`` the mean and the best so far),
     scores them with the objective in one batch and refits mean and std to the ``elites`` best. The
     returned plan is the final mean, or with ``keep_best`` the best sequence evaluated in this step;
-    with ``stay`` the motionless sequence, evaluated in the first iteration, when nothing beat it.
+    with ``stay`` the motionless sequence, evaluated in the first iteration, when nothing beat it by
+    more than ``stay_margin`` of its cost.
 
     Args:
         config: validated settings.
@@ -46,7 +47,7 @@ class CemPlanner(SeededPlanner):
             carried = None if self._carry is None else shift_plan(self._carry)
         std = (cfg.init_std * (high - low)).expand(self.horizon, -1)
         keep = round(cfg.carry_over * cfg.elites)
-        best, best_cost = None, float("inf")
+        best, best_cost, still_cost = None, float("inf"), float("nan")
         still = torch.zeros_like(prior).clamp(low, high).unsqueeze(0) if cfg.stay else None
         for iteration in range(cfg.iterations):
             noise = coloured_noise(
@@ -61,6 +62,7 @@ class CemPlanner(SeededPlanner):
             candidates = [torch.clamp(mean + std * noise, low, high)]
             if carried is not None:
                 candidates.append(carried)
+            still_at = sum(len(c) for c in candidates)
             if still is not None and iteration == 0:
                 candidates.append(still)
             if cfg.keep_best:
@@ -70,6 +72,8 @@ class CemPlanner(SeededPlanner):
                     candidates.append(best.unsqueeze(0))
             population = torch.cat(candidates)
             costs = evaluate(objective, population)
+            if still is not None and iteration == 0:
+                still_cost = float(costs[still_at])
             order = torch.topk(costs, cfg.elites, largest=False).indices
             elites = population[order]
             mean, std = elites.mean(dim=0), elites.std(dim=0, correction=0)
@@ -77,6 +81,6 @@ class CemPlanner(SeededPlanner):
                 best, best_cost = elites[0].clone(), float(costs[order[0]])
             carried = elites[:keep] if keep else None
         self._mean, self._carry = mean, carried
-        if still is not None and best is not None and torch.equal(best, still[0]):
-            return best
+        if still is not None and best_cost >= still_cost - cfg.stay_margin * abs(still_cost):
+            return still[0].clone()  # nothing improves enough on holding still
         return best if cfg.keep_best and best is not None else mean.clone()

@@ -148,6 +148,24 @@ def test_stay_holds_still_when_nothing_beats_the_motionless_plan():
     assert not torch.equal(CemPlanner(CemConfig(samples=30, elites=5, iterations=3)).plan(at_goal, BOUNDS), torch.zeros(5, 2))
 
 
+def test_stay_margin_holds_still_unless_a_plan_saves_that_share_of_its_cost():
+    """Holding still costs 1.0 here and the best reachable plan saves 20 % of it: a 10 % margin moves,
+    a 30 % margin holds still; with keep_best the motionless plan is found among the extra candidates too."""
+    target = torch.full((5, 2), 0.05)
+
+    def saving_at_most_20_percent(actions):
+        # 1.0 at zero displacement (L1 distance 0.5 from the target), 0.8 at the target
+        return 1.0 - 0.2 * (1.0 - (actions - target).abs().sum((1, 2)) / 0.5).clamp(min=0.0)
+
+    for keep_best in (False, True):
+        moves = CemPlanner(CemConfig(samples=200, elites=10, iterations=3, stay=True, stay_margin=0.1, keep_best=keep_best))
+        holds = CemPlanner(CemConfig(samples=200, elites=10, iterations=3, stay=True, stay_margin=0.3, keep_best=keep_best))
+        assert not torch.equal(moves.plan(saving_at_most_20_percent, BOUNDS), torch.zeros(5, 2))
+        assert torch.equal(holds.plan(saving_at_most_20_percent, BOUNDS), torch.zeros(5, 2))
+    with pytest.raises(ValidationError):
+        CemConfig(stay=True, stay_margin=1.0)
+
+
 def test_stay_plans_as_usual_when_moving_is_better():
     objective = RecordingObjective(quadratic(_target()))
     plan = CemPlanner(CemConfig(samples=50, elites=10, iterations=3, stay=True)).plan(objective, BOUNDS)

@@ -1,14 +1,22 @@
-"""Robot masks/s: batched torch splatting vs MuJoCo segmentation rendering, side by side.
+"""Robot masks: torch vs MuJoCo masks/s, and IoU against the data renderer's masks, per robot.
 
-Both render the same random joint configurations (uniform within the joint limits) of one robot in
-one 64 x 48 camera (the front view of tests/robot/test_masks.py). The torch renderer is timed with
-forward kinematics (joint positions in) and without (link poses in). MuJoCo is timed as a bare loop
-(write qpos, ``mj_kinematics``, ``mj_camlight``, segmentation render, robot-geom lookup) and through
-:class:`~rac_core.robot.masks.MujocoMaskRenderer`; the ratio uses the faster of the two. Times are
-medians over ``--repeats`` runs, taken in alternation so that load from other processes hits all alike.
-Run by hand::
+Every robot renders the same random joint configurations (uniform within the joint limits, as the robot
+contract draws them, grippers between open and closed) in the push task's two 64 x 48 views (front and
+side, :func:`~rac_core.testing.robots.contract_cameras`). Three renderers are timed:
 
-    python benchmarks/bench_masks.py --robot franka --batch 1500
+* MuJoCo: :class:`~rac_core.robot.masks.MujocoMaskRenderer`, robot-only segmentation (one render per view);
+* torch: :class:`~rac_core.robot.mask_renderer.TorchMaskRenderer` at the robot's defaults, joints in
+  (forward kinematics included);
+* old torch (``--old-ref``): the point-splatting ``TorchMaskRenderer`` as of that git commit (read with
+  ``git show``), at the spacing the robot's spec had there.
+
+Times are medians over ``--repeats`` runs taken in alternation, so that load from other processes hits
+all alike. IoU is the mean per-mask IoU against the *data masks*, the masks the world models are trained
+on: :class:`~rac_core.sim.render.SceneRenderer` on the tabletop scene with everything but the robot
+hidden (:func:`~rac_core.testing.robots.data_masks`: ``SceneConfig.supersample`` samples per pixel, a
+pixel set where the robot covers at least half of them), and against MuJoCo's segmentation. Run by hand::
+
+    python benchmarks/bench_masks.py --robot all --old-ref HEAD --append benchmarks/RESULTS.md
 """
 
 from __future__ import annotations
@@ -17,15 +25,19 @@ import argparse
 import datetime
 import os
 import platform
+import re
+import shlex
 import statistics
+import subprocess
 import sys
 import time
+import types
 from collections.abc import Callable
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 # On a machine shared with other jobs, OpenMP workers that spin while waiting stall each other for whole
-# scheduler slices; sleeping waits keep the 2-thread timings meaningful (must be set before torch loads).
+# scheduler slices; sleeping waits keep the timings meaningful (must be set before torch loads).
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import mujoco  # noqa: E402
@@ -33,19 +45,37 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from rac_core.camera import Camera  # noqa: E402
-from rac_core.robot.kinematics import Kinematics  # noqa: E402
-from rac_core.robot.mask_renderer import TorchMaskRenderer  # noqa: E402
+from rac_core.robot.arm import ArmRobot, registered_spec  # noqa: E402
 from rac_core.robot.masks import MujocoMaskRenderer  # noqa: E402
-from rac_core.robot.mujoco_model import RobotScene, robot_scene  # noqa: E402
-from rac_core.robot.arm import registered_spec  # noqa: E402
-from rac_core.robot.spec import RobotSpec  # noqa: E402
+from rac_core.robot.mujoco_model import robot_scene  # noqa: E402
+from rac_core.testing.robots import contract_views, data_masks, mask_iou, random_joints  # noqa: E402
+
+ROBOTS = ("so101", "franka", "ur5", "kinova", "z1")
+REPO = Path(__file__).resolve().parents[1]
 
 
-def _robot(name: str) -> RobotSpec:
+def old_renderer(ref: str, arm: ArmRobot, cameras: list[Camera]) -> tuple[object, float]:
+    """The point-splatting renderer as of git ``ref``, at the spacing the robot's spec had there."""
+    source = subprocess.run(
+        ["git", "show", f"{ref}:rac_core/robot/mask_renderer.py"], cwd=REPO, check=True, capture_output=True, text=True
+    ).stdout
+    module = types.ModuleType("rac_old_mask_renderer")
+    exec(compile(source, f"{ref}:rac_core/robot/mask_renderer.py", "exec"), module.__dict__)  # noqa: S102
+    spacing = 0.5  # RobotSpec's default
+    plugin = f"plugins/robots/{arm.name}/rac_robot_{arm.name}/__init__.py"
+    shown = subprocess.run(["git", "show", f"{ref}:{plugin}"], cwd=REPO, capture_output=True, text=True, check=False)
+    match = re.search(r"mask_tolerance_px\s*=\s*([0-9.]+)", shown.stdout) if shown.returncode == 0 else None
+    if match:
+        spacing = float(match.group(1))
+    return module.TorchMaskRenderer(arm.spec, cameras, arm.variant, tolerance_px=spacing), spacing
+
+
+def _cpu_name() -> str:
     try:
-        return registered_spec(name)[0]
-    except KeyError as exc:
-        raise SystemExit(str(exc)) from None
+        with open("/proc/cpuinfo") as f:
+            return next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.processor() or platform.machine()
 
 
 def _elapsed(fn: Callable[[], object]) -> float:
@@ -54,107 +84,95 @@ def _elapsed(fn: Callable[[], object]) -> float:
     return time.perf_counter() - start
 
 
-def _bare_mujoco(scene: RobotScene, camera: Camera) -> Callable[[np.ndarray, np.ndarray | None], np.ndarray]:
-    """The least work MuJoCo needs for robot-only segmentation masks of B configurations."""
-    model, ids = scene.model, scene.ids
-    data = mujoco.MjData(model)
-    renderer = mujoco.Renderer(model, camera.height, camera.width)
-    renderer.enable_segmentation_rendering()
-    robot_geom = np.zeros(model.ngeom + 1, dtype=bool)  # index -1 (background) hits the spare False
-    robot_geom[ids.geoms] = True
-    model.geom_rgba[~robot_geom[:-1], 3] = 0.0  # hide everything else once
-    geom_type = int(mujoco.mjtObj.mjOBJ_GEOM)
+def bench_robot(name: str, args: argparse.Namespace) -> list[str]:
+    spec, variant = registered_spec(name)
+    arm = ArmRobot(spec, variant, mask_tolerance_px=args.spacing)
+    views = contract_views()
+    cameras = [view.to_camera() for view in views]
+    q = random_joints(arm.kinematics, args.batch, seed=args.seed)
+    gripper = torch.rand(args.batch, generator=torch.Generator().manual_seed(args.seed + 1), dtype=torch.float64)
+    q_gripper = arm.gripper_joints(gripper) if spec.gripper_joints else None
+    q_np, g_np = q.numpy(), None if q_gripper is None else q_gripper.numpy()
+    q_t, g_t = q.float(), None if q_gripper is None else q_gripper.float()
 
-    def render(q: np.ndarray, q_gripper: np.ndarray | None) -> np.ndarray:
-        out = np.empty((len(q), camera.height, camera.width), dtype=bool)
-        for b in range(len(q)):
-            data.qpos[ids.arm_qpos] = q[b]
-            if q_gripper is not None:
-                data.qpos[ids.gripper_qpos] = q_gripper[b]
-            mujoco.mj_kinematics(model, data)
-            mujoco.mj_camlight(model, data)
-            renderer.update_scene(data, camera.name)
-            seg = renderer.render()
-            out[b] = robot_geom[seg[..., 0]] & (seg[..., 1] == geom_type)
-        return out
-
-    return render
+    truth = data_masks(spec, variant, views, q_np, g_np)
+    scene = robot_scene(spec, cameras, variant)
+    mujoco_renderer = MujocoMaskRenderer(scene.model, scene.ids, cameras)
+    new = arm.renderer(cameras)
+    runs: dict[str, Callable[[], np.ndarray]] = {
+        "MuJoCo segmentation": lambda: mujoco_renderer.render(q_np, g_np),
+        "torch rasteriser": lambda: new.render_joints(q_t, g_t).numpy(),
+    }
+    old_spacing = None
+    if args.old_ref:
+        old, old_spacing = old_renderer(args.old_ref, arm, cameras)
+        runs["old torch splatting"] = lambda: old.render_joints(q_t, g_t).numpy()
+    masks = {label: fn() for label, fn in runs.items()}  # also warms up
+    times: dict[str, list[float]] = {label: [] for label in runs}
+    for _ in range(args.repeats):
+        for label, fn in runs.items():
+            times[label].append(_elapsed(fn))
+    mujoco_renderer.close()
+    seconds = {label: statistics.median(t) for label, t in times.items()}
+    count = args.batch * len(cameras)
+    baseline = seconds["MuJoCo segmentation"]
+    segmentation = masks["MuJoCo segmentation"]
+    lines = [
+        f"### {name}",
+        "",
+        f"torch: {new.num_triangles['front']} triangles (`mask_tolerance_px` {arm.mask_tolerance_px})"
+        + (f"; old: splatting at spacing {old_spacing}" if old_spacing is not None else ""),
+        "",
+        "| renderer | ms / batch | masks/s | vs MuJoCo | IoU vs data, front | side | IoU vs MuJoCo seg., front | side |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for label, s in seconds.items():
+        vs_data = mask_iou(masks[label], truth).mean(0)
+        vs_seg = mask_iou(masks[label], segmentation).mean(0)
+        lines.append(
+            f"| {label} | {s * 1e3:.0f} | {count / s:,.0f} | {baseline / s:.1f}x | {vs_data[0]:.3f} | {vs_data[1]:.3f} "
+            f"| {vs_seg[0]:.3f} | {vs_seg[1]:.3f} |"
+        )
+    lines.append("")
+    print("\n".join(lines), flush=True)
+    return lines
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
-    parser.add_argument("--robot", default="franka")
-    parser.add_argument("--batch", type=int, default=1500)
-    parser.add_argument("--repeats", type=int, default=7)
-    parser.add_argument("--spacing", type=float, default=None, help="point_spacing_px (default: the renderer's)")
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--robot", default="all", help=f"a robot kind or 'all' ({', '.join(ROBOTS)})")
+    parser.add_argument("--batch", type=int, default=1024, help="configurations (masks per view)")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument("--spacing", type=float, default=None, help="mask_tolerance_px (default: the robot's)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--old-ref", default=None, help="also time the point-splatting renderer of this git commit")
+    parser.add_argument("--note", default="", help="a line on the machine's load, for the record")
     parser.add_argument("--append", type=Path, help="append the section to this markdown file")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    robots = ROBOTS if args.robot == "all" else (args.robot,)
 
-    spec = _robot(args.robot)
-    target = np.array([-0.1, 0.0, 0.1])
-    eye = target + [np.cos(0.45), 0.0, np.sin(0.45)]  # 1 m away, 25 degrees up
-    camera = Camera.look_at("front", tuple(eye), tuple(target), 50.0, 64, 48)
-    kinematics = Kinematics.from_spec(spec)
-    rng = np.random.default_rng(0)
-    q = rng.uniform(kinematics.lower.numpy(), kinematics.upper.numpy(), size=(args.batch, spec.dof))
-    q_gripper = np.tile(np.asarray(spec.gripper_open), (args.batch, 1)) if spec.gripper_joints else None
-    q_t = torch.tensor(q, dtype=torch.float32)
-    g_t = None if q_gripper is None else torch.tensor(q_gripper, dtype=torch.float32)
-
-    scene = robot_scene(spec, [camera])
-    wrapped = MujocoMaskRenderer(scene.model, scene.ids, [camera])
-    bare = _bare_mujoco(robot_scene(spec, [camera]), camera)  # its own model: it hides non-robot geoms
-    options = {} if args.spacing is None else {"point_spacing_px": args.spacing}
-    renderer = TorchMaskRenderer(spec, [camera], **options)
-    poses = kinematics.link_poses(q_t, g_t)
-
-    reference = bare(q, q_gripper)
-    if not np.array_equal(reference, wrapped.render(q, q_gripper)[:, 0]):
-        raise SystemExit("the two MuJoCo loops disagree")
-    masks = renderer.render(poses)[:, 0].numpy()  # also warms up
-    inter, union = (reference & masks).sum((1, 2)), (reference | masks).sum((1, 2))
-    iou = float(np.mean(np.where(union > 0, inter / np.maximum(union, 1), 1.0)))
-
-    runs: dict[str, Callable[[], object]] = {
-        "MuJoCo segmentation, bare loop": lambda: bare(q, q_gripper),
-        "MuJoCo segmentation, MujocoMaskRenderer": lambda: wrapped.render(q, q_gripper),
-        "torch splatting, link poses in (FK excluded)": lambda: renderer.render(poses),
-        "torch splatting, joints in (FK included)": lambda: renderer.render_joints(q_t, g_t),
-    }
-    times: dict[str, list[float]] = {name: [] for name in runs}
-    for _ in range(args.repeats):
-        for name, fn in runs.items():
-            times[name].append(_elapsed(fn))
-    seconds = {name: statistics.median(t) for name, t in times.items()}
-    baseline = min(seconds[name] for name in runs if name.startswith("MuJoCo"))
-
-    goal = baseline / seconds["torch splatting, joints in (FK included)"]
     date = datetime.datetime.now(datetime.timezone.utc).strftime("%a %b %d %H:%M:%S UTC %Y")
-    command = "python " + " ".join(["benchmarks/bench_masks.py", *sys.argv[1:]])
+    command = "python " + shlex.join(["benchmarks/bench_masks.py", *sys.argv[1:]])
     lines = [
-        "## Robot masks/s (torch vs MuJoCo segmentation)",
+        "## Robot masks: torch vs MuJoCo and IoU against the data masks, every robot",
         "",
         f"- date: {date}",
         f"- command: `{command}`",
         (
-            f"- machine: 2-core CPU ({platform.processor() or platform.machine()}), torch {torch.__version__}, "
-            f"{args.threads} torch threads, mujoco {mujoco.__version__} (EGL)"
+            f"- machine: {os.cpu_count()}-core {_cpu_name()}, torch {torch.__version__}, "
+            f"{args.threads} torch thread(s), mujoco {mujoco.__version__} (EGL){'; ' + args.note if args.note else ''}"
         ),
         (
-            f"- robot {args.robot}, one camera 64 x 48, batch of {args.batch} random configurations, "
-            f"{renderer.num_points['front']} surface points, median of {args.repeats} alternating runs"
+            f"- per robot: {args.batch} random configurations (seed {args.seed}) in the push task's front and side views, "
+            f"64 x 48, masks/s counting both views; median of {args.repeats} alternating runs"
         ),
-        f"- mean IoU torch vs MuJoCo over the batch: {iou:.3f}",
-        f"- goal, torch (FK included) >= 50x MuJoCo: {'met' if goal >= 50 else 'missed'} ({goal:.1f}x)",
-        "",
-        "| renderer | ms / batch | masks/s | vs MuJoCo |",
-        "|---|---:|---:|---:|",
-        *(f"| {name} | {s * 1e3:.1f} | {args.batch / s:,.0f} | {baseline / s:.1f}x |" for name, s in seconds.items()),
         "",
     ]
-    print("\n".join(lines))
+    print("\n".join(lines), flush=True)
+    for name in robots:
+        lines += bench_robot(name, args)
     if args.append:
         with args.append.open("a") as f:
             f.write("\n" + "\n".join(lines))

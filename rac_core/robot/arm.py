@@ -50,13 +50,14 @@ class RobotConfig(ComponentConfig):
 
     Attributes:
         variant: optional colour / link-length change, applied to the simulated robot and its masks.
-        mask_point_spacing_px: surface point spacing of the torch mask renderer (smaller: finer,
-            slower); default: the robot's own (:attr:`RobotSpec.mask_point_spacing_px`).
+        mask_tolerance_px: how far the torch mask renderer may simplify the robot's meshes, pixels
+            (0: not at all; larger: faster, rougher); default: the robot's own
+            (:attr:`RobotSpec.mask_tolerance_px`).
         ik_iterations: IK iterations per attempt.
     """
 
     variant: VariantConfig | None = None
-    mask_point_spacing_px: float | None = Field(None, gt=0)
+    mask_tolerance_px: float | None = Field(None, ge=0)
     ik_iterations: int = Field(60, ge=1)
 
 
@@ -67,7 +68,7 @@ class ArmRobot:
         spec: the robot.
         variant: appearance / morphology variant.
         device: where rollouts and masks are computed.
-        mask_point_spacing_px: see :class:`RobotConfig`.
+        mask_tolerance_px: see :class:`RobotConfig`.
         ik_iterations: see :class:`RobotConfig`.
     """
 
@@ -77,7 +78,7 @@ class ArmRobot:
         variant: RobotVariant | None = None,
         *,
         device: torch.device | str = "cpu",
-        mask_point_spacing_px: float | None = None,
+        mask_tolerance_px: float | None = None,
         ik_iterations: int = 60,
     ) -> None:
         self.spec = spec
@@ -86,7 +87,7 @@ class ArmRobot:
         self.dof = spec.dof
         self.device = torch.device(device)
         self.kinematics = Kinematics.from_spec(spec, variant)
-        self.mask_point_spacing_px = mask_point_spacing_px or spec.mask_point_spacing_px
+        self.mask_tolerance_px = spec.mask_tolerance_px if mask_tolerance_px is None else mask_tolerance_px
         self.ik_iterations = ik_iterations
         self._renderers: dict[tuple[Any, ...], TorchMaskRenderer] = {}
         self._gripper_open = torch.tensor(spec.gripper_open, dtype=torch.float64)
@@ -99,7 +100,7 @@ class ArmRobot:
             spec,
             variant,
             device=context.device,
-            mask_point_spacing_px=config.mask_point_spacing_px,
+            mask_tolerance_px=config.mask_tolerance_px,
             ik_iterations=config.ik_iterations,
         )
 
@@ -191,7 +192,7 @@ class ArmRobot:
                 self.spec,
                 cameras,
                 self.variant,
-                point_spacing_px=self.mask_point_spacing_px,
+                tolerance_px=self.mask_tolerance_px,
                 device=self.device,
             )
         return self._renderers[key]

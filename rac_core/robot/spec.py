@@ -110,10 +110,10 @@ class RobotSpec:
             freezes the Kinova's fingers): each becomes a revolute joint about its ``<axis>`` within
             its ``<limit>``, for every consumer of the URDF (kinematics, MuJoCo, masks), so it can be
             a gripper joint.
-        mask_point_spacing_px: default surface point spacing of its torch masks, pixels (see
-            :class:`rac_core.robot.mask_renderer.TorchMaskRenderer`): robots with fine gaps between
-            parts need 0.5; broad, smooth arms keep their accuracy at coarser spacing, for a
-            fraction of the planning time.
+        mask_tolerance_px: how far, in pixels at the robot's distance from the camera, the meshes
+            its torch masks are drawn from may be simplified away from MuJoCo's (see
+            :class:`rac_core.robot.mask_renderer.TorchMaskRenderer`; 0 keeps them): larger is faster
+            and rougher.
     """
 
     name: str
@@ -132,7 +132,7 @@ class RobotSpec:
     yaw_limits: tuple[float, float] = (-1.5707963267948966, 1.5707963267948966)
     ee_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     unfreeze_joints: tuple[str, ...] = ()
-    mask_point_spacing_px: float = 0.5
+    mask_tolerance_px: float = 0.5
     description: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:

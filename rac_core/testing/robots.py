@@ -8,12 +8,13 @@ A robot plugin's test module::
         kind = "franka"
         expected_dof = 7
 
-References: pinocchio (kinematics, from the same URDF) and MuJoCo (segmentation masks, physics).
+References: pinocchio (kinematics, from the same URDF) and MuJoCo (the simulator's data masks, physics).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any, ClassVar
 
@@ -22,14 +23,16 @@ import pytest
 import torch
 
 from rac_core.camera import Camera
+from rac_core.config import CameraConfig
 from rac_core.robot.arm import ArmRobot
 from rac_core.robot.ik import solve_ik
 from rac_core.robot.kinematics import Kinematics, rpy_matrix
 from rac_core.robot.spec import RobotSpec
 from rac_core.robot.urdf import load_urdf
+from rac_core.robot.variants import RobotVariant
 from rac_core.testing.contract import ComponentContract
 
-__all__ = ["RobotContract", "PinocchioReference", "contract_cameras", "random_joints", "mask_iou"]
+__all__ = ["PinocchioReference", "RobotContract", "contract_cameras", "contract_views", "data_masks", "mask_iou", "random_joints"]
 
 
 class PinocchioReference:
@@ -108,11 +111,52 @@ def random_joints(kinematics: Kinematics, n: int, seed: int = 0) -> torch.Tensor
     return lower + torch.rand(n, kinematics.dof, generator=g, dtype=torch.float64) * (upper - lower)
 
 
-def contract_cameras(width: int = 64, height: int = 48) -> list[Camera]:
+def contract_views(width: int = 64, height: int = 48) -> list[CameraConfig]:
     """The tabletop scene's two views (front and side), where the robot's masks are used."""
     from rac_core.sim.scene import FRONT_VIEW, SIDE_VIEW
 
-    return [view.model_copy(update={"width": width, "height": height}).to_camera() for view in (FRONT_VIEW, SIDE_VIEW)]
+    return [view.model_copy(update={"width": width, "height": height}) for view in (FRONT_VIEW, SIDE_VIEW)]
+
+
+def contract_cameras(width: int = 64, height: int = 48) -> list[Camera]:
+    """The cameras of :func:`contract_views`."""
+    return [view.to_camera() for view in contract_views(width, height)]
+
+
+def data_masks(
+    spec: RobotSpec,
+    variant: RobotVariant | None,
+    views: Sequence[CameraConfig],
+    q_arm: np.ndarray,
+    q_gripper: np.ndarray | None = None,
+) -> np.ndarray:
+    """Robot masks ``[B, V, H, W]`` bool as the simulator's data renderer draws them, the masks the world
+    models are trained on: :class:`~rac_core.sim.render.SceneRenderer` on the tabletop scene with these
+    views (``SceneConfig.supersample`` samples per pixel, a pixel set where the robot covers at least half
+    of them), with everything but the robot hidden, for arm joints ``q_arm`` [B, J] and gripper joints
+    ``q_gripper`` [B, G] (default: as the scene is built)."""
+    import mujoco
+
+    from rac_core.sim.render import SceneRenderer
+    from rac_core.sim.scene import SceneConfig, build_scene
+
+    config = SceneConfig(cameras=list(views))
+    scene = build_scene(spec, config, variant)
+    robot = np.zeros(scene.model.ngeom, dtype=bool)
+    robot[scene.robot.geoms] = True
+    scene.model.geom_rgba[~robot, 3] = 0.0  # MuJoCo skips invisible geoms: table, objects, pedestal
+    renderer = SceneRenderer(scene, config.supersample)
+    data = mujoco.MjData(scene.model)
+    out = np.empty((len(q_arm), len(views), views[0].height, views[0].width), dtype=bool)
+    try:
+        for b in range(len(q_arm)):
+            scene.robot.set_positions(data, q_arm[b], None if q_gripper is None else q_gripper[b])
+            mujoco.mj_kinematics(scene.model, data)
+            mujoco.mj_camlight(scene.model, data)
+            out[b] = renderer.render(data, masks=True).masks
+    finally:
+        renderer.close()
+    return out
 
 
 def mask_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -254,7 +298,7 @@ class RobotContract(ComponentContract):
 
     def test_every_link_with_geometry_renders(self, built: ArmRobot, spec: RobotSpec) -> None:
         """Every URDF link with a visual or collision element has triangles in MuJoCo's model and
-        surface points in the torch mask renderer: a link dropped by both would still pass the IoU check."""
+        triangles in the torch mask renderer: a link dropped by both would still pass the IoU check."""
         import xml.etree.ElementTree as ET
 
         from rac_core.robot.mask_renderer import TorchMaskRenderer, link_triangles
@@ -266,7 +310,7 @@ class RobotContract(ComponentContract):
         assert not missing, f"{spec.name}: links with geometry in the URDF that MuJoCo does not render: {missing}"
         renderer = TorchMaskRenderer(spec, contract_cameras()[:1], built.variant)
         unsampled = [name for name in shaped if name not in renderer.link_names]
-        assert not unsampled, f"{spec.name}: links the torch mask renderer has no surface points for: {unsampled}"
+        assert not unsampled, f"{spec.name}: links the torch mask renderer has no triangles for: {unsampled}"
 
     def test_dof(self, built: ArmRobot, spec: RobotSpec) -> None:
         assert built.dof == spec.dof == self.expected_dof
@@ -328,22 +372,24 @@ class RobotContract(ComponentContract):
         ]
         assert not outside, f"IK left the joint limits in {len(outside)} joint value(s):{_listed(beyond)}"
 
-    def test_torch_masks_match_mujoco(self, spec: RobotSpec, built: ArmRobot) -> None:
-        from rac_core.robot.masks import MujocoMaskRenderer
-        from rac_core.robot.mujoco_model import robot_scene
-
-        cameras = contract_cameras()
-        scene = robot_scene(spec, cameras, built.variant)
+    def test_torch_masks_match_the_data_masks(self, spec: RobotSpec, built: ArmRobot) -> None:
+        """The planning masks (torch, at the robot's defaults) match the masks the world models are trained
+        on (:func:`data_masks`: the simulator's supersampled masks) at mean IoU >= ``min_mask_iou`` per
+        view. MuJoCo's one-sample segmentation is not the reference: at 64 x 48 it differs from the data
+        masks by up to 0.2 IoU (the UR5's side view)."""
+        views = contract_views()
+        cameras = [view.to_camera() for view in views]
         q = random_joints(built.kinematics, self.mask_configs, seed=3)
         gripper = torch.rand(len(q), generator=torch.Generator().manual_seed(4), dtype=torch.float64)
         q_grip = built.gripper_joints(gripper) if spec.gripper_joints else None
-        renderer = MujocoMaskRenderer(scene.model, scene.ids, cameras)
-        truth = renderer.render(q.numpy(), None if q_grip is None else q_grip.numpy())
-        renderer.close()
+        truth = data_masks(spec, built.variant, views, q.numpy(), None if q_grip is None else q_grip.numpy())
         ours = built.masks(q, gripper, cameras).numpy()
         scores = mask_iou(ours, truth)
         for v, camera in enumerate(cameras):
-            assert scores[:, v].mean() >= self.min_mask_iou, f"{camera.name}: mean IoU {scores[:, v].mean():.3f}"
+            assert scores[:, v].mean() >= self.min_mask_iou, (
+                f"{spec.name} {camera.name}: mean IoU {scores[:, v].mean():.3f} against the data masks over {len(q)} "
+                f"random configurations (need {self.min_mask_iou}); worst {np.sort(scores[:, v])[:5].round(2).tolist()}"
+            )
 
     def test_mujoco_model_steps_one_second(self, spec: RobotSpec) -> None:
         import mujoco

@@ -23,10 +23,10 @@ from rac_core.robot.arm import registered_spec
 from rac_core.robot.spec import RobotSpec, Workspace  # noqa: E402
 
 N_CONFIGS = 200
-# Camera distance from the workspace per robot, and renderer options. The SO-101 is small and full of
-# sub-centimetre gaps between its printed parts, so it is viewed from nearer and sampled densely enough
-# that hole filling (which would close those gaps) is not needed.
-RIGS = {"franka": (1.0, {}), "ur5": (1.0, {}), "so101": (0.6, {"point_spacing_px": 0.5, "fill_holes": False})}
+# Camera distance from the workspace per robot, and renderer options. MuJoCo's segmentation takes one
+# sample per pixel (at its centre), so the torch masks are drawn that way too (``supersample=1``; the
+# data renderer's 2 x 2 rule is tested in test_raster.py). The SO-101 is small and viewed from nearer.
+RIGS = {"franka": (1.0, {"supersample": 1}), "ur5": (1.0, {"supersample": 1}), "so101": (0.6, {"supersample": 1})}
 
 
 def robot_spec(name: str) -> RobotSpec:
@@ -126,14 +126,15 @@ def test_half_precision_masks_agree_with_float32() -> None:
 
 
 def test_depth_is_the_nearest_robot_surface() -> None:
-    """Depth is the nearest robot point within about a pixel: never behind MuJoCo's surface depth,
-    a little in front of it on slanted surfaces."""
+    """Depth is the nearest robot surface over a pixel's samples: never behind MuJoCo's surface depth at
+    the pixel centre, a little in front of it on slanted surfaces (MuJoCo's meshes as they are: the
+    simplified ones stray by up to the tolerance as well)."""
     spec = robot_spec("ur5")
     views = cameras(1.0)
     scene = robot_scene(spec, views)
     kinematics = Kinematics.from_spec(spec)
     q, _ = random_configurations(spec, kinematics, 10, seed=2)
-    masks, depth = TorchMaskRenderer(spec, views).render_joints(q, return_depth=True)
+    masks, depth = TorchMaskRenderer(spec, views, tolerance_px=0).render_joints(q, return_depth=True)
     assert torch.isinf(depth[~masks]).all() and torch.isfinite(depth[masks]).all()
     mujoco_renderer = MujocoMaskRenderer(scene.model, scene.ids, views)
     data = mujoco.MjData(scene.model)
@@ -227,8 +228,8 @@ def test_bad_inputs_are_rejected() -> None:
         TorchMaskRenderer(spec, [views[0], cameras(1.0, 32, 24)[1]])
     with pytest.raises(ValueError, match="unique"):
         TorchMaskRenderer(spec, [views[0], views[0]])
-    with pytest.raises(ValueError, match="point_spacing_px"):
-        TorchMaskRenderer(spec, views, point_spacing_px=0.0)
+    with pytest.raises(ValueError, match="tolerance_px"):
+        TorchMaskRenderer(spec, views, tolerance_px=-1.0)
 
     scene = robot_scene(spec, views)
     mujoco_renderer = MujocoMaskRenderer(scene.model, scene.ids, views)

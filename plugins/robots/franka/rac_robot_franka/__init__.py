@@ -17,7 +17,7 @@ SPEC = RobotSpec(
     workspace=Workspace(low=(-0.09, -0.09, 0.015), high=(0.09, 0.09, 0.15)),
     ee_down_rpy=(3.141592653589793, 0.0, 1.5707963267948966),
     push_height=0.02,
-    mask_point_spacing_px=1.0,  # mean IoU 0.93 / 0.99 (front / side) vs 0.94 / 0.99 at 0.5, for a quarter of the points
+    mask_tolerance_px=0.5,
     description="Franka Emika Panda (example-robot-data panda.urdf)",
 )
 

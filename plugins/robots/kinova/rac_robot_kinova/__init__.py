@@ -28,6 +28,7 @@ SPEC = RobotSpec(
     workspace=Workspace(low=(-0.09, -0.09, 0.015), high=(0.09, 0.09, 0.15)),
     ee_down_rpy=(0.0, 0.0, 1.5707963267948966),  # link 6 z up when the hand points down; fingers close along world x
     push_height=0.02,
+    mask_tolerance_px=0.35,
     description="Kinova Jaco 2 j2s6s200 6-DoF arm (example-robot-data kinova.urdf, DAE meshes)",
 )
 

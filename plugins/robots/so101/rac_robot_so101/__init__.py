@@ -17,6 +17,7 @@ SPEC = RobotSpec(
     workspace=Workspace(low=(-0.09, -0.09, 0.015), high=(0.09, 0.09, 0.15)),
     ee_down_rpy=(0.0, 3.141592653589793, 0.0),
     push_height=0.017,
+    mask_tolerance_px=0.3,
     description="SO-101 5-DoF arm (example-robot-data so101.urdf)",
 )
 

@@ -21,6 +21,7 @@ SPEC = RobotSpec(
     workspace=Workspace(low=(-0.09, -0.09, 0.015), high=(0.09, 0.09, 0.15)),
     ee_down_rpy=(3.141592653589793, 0.0, -1.5707963267948966),
     push_height=0.015,
+    mask_tolerance_px=0.3,
     description="Universal Robots UR5 (example-robot-data ur5_robot.urdf)",
 )
 

@@ -25,6 +25,7 @@ SPEC = RobotSpec(
     workspace=Workspace(low=(-0.09, -0.09, 0.015), high=(0.09, 0.09, 0.15)),
     ee_down_rpy=(0.0, 1.5707963267948966, 0.0),  # the hand's x axis points down, jaws close along world x
     push_height=0.02,
+    mask_tolerance_px=0.3,
     description="Unitree Z1 6-DoF arm with a one-jaw gripper (example-robot-data z1.urdf, DAE visuals)",
 )
 

@@ -1,10 +1,12 @@
-"""The one place where images change convention: uint8 [..., H, W, 3] <-> float [..., 3, H, W] in [0, 1]."""
+"""The one place where images change convention: uint8 [..., H, W, 3] <-> float [..., 3, H, W] in [0, 1];
+and robot masks grown by a margin."""
 
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 
-__all__ = ["to_model", "to_uint8", "goal_images_for"]
+__all__ = ["to_model", "to_uint8", "goal_images_for", "grow_masks"]
 
 
 def to_model(images: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -37,3 +39,13 @@ def goal_images_for(predicted: torch.Tensor, goal_images: torch.Tensor) -> torch
             f"need goal images [V, H, W, 3] = {[V, H, W, 3]}"
         )
     return to_model(goal_images, predicted.dtype).to(predicted.device)
+
+
+def grow_masks(masks: torch.Tensor, pixels: int) -> torch.Tensor:
+    """Bool masks ``[..., H, W]`` grown by ``pixels`` in every direction (a square neighbourhood); 0 returns them as bool."""
+    if pixels < 0:
+        raise ValueError(f"masks can only grow by >= 0 pixels, got {pixels}")
+    if pixels == 0:
+        return masks.bool()
+    flat = masks.reshape(-1, 1, *masks.shape[-2:]).to(torch.float32)
+    return F.max_pool2d(flat, 2 * pixels + 1, stride=1, padding=pixels).reshape(masks.shape) > 0

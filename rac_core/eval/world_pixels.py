@@ -32,12 +32,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-import torch.nn.functional as F
 from torch.utils.data import DataLoader, Dataset, Subset
 
 from rac_core.eval.metrics import psnr
 from rac_core.eval.prediction import SequencePredictor
-from rac_core.images import to_model
+from rac_core.images import grow_masks, to_model
 from rac_core.io import atomic_write_text
 
 __all__ = ["PIXEL_SETS", "CopyStart", "WorldPixelResults", "pixel_sets", "world_pixel_breakdown"]
@@ -82,19 +81,10 @@ def pixel_sets(masks: torch.Tensor, margin: int = 2) -> dict[str, torch.Tensor]:
     robot = masks.bool()
     start, target = robot[:, :1].expand_as(robot[:, 1:]), robot[:, 1:]
     world = ~target
-    grown = _grow(robot, margin)
+    grown = grow_masks(robot, margin)
     seen = world & ~start
     away = ~grown[:, 1:] & ~grown[:, :1].expand_as(grown[:, 1:])
     return {"world": world, "seen": seen, "disoccluded": world & start, "near": seen & ~away, "away": away}
-
-
-def _grow(masks: torch.Tensor, margin: int) -> torch.Tensor:
-    """[N, T, H, W] bool masks grown by ``margin`` pixels in every direction."""
-    if margin == 0:
-        return masks
-    flat = masks.flatten(0, 1).unsqueeze(1).float()
-    grown = F.max_pool2d(flat, 2 * margin + 1, stride=1, padding=margin)
-    return grown.squeeze(1).view(masks.shape) > 0
 
 
 @dataclass
@@ -190,7 +180,7 @@ def world_pixel_breakdown(
             masks = batch["masks"].to(device).bool()
             states = batch["states"].to(device, torch.float32)
             actions = batch["actions"].to(device, torch.float32)
-            sets = pixel_sets(_grow(masks, mask_margin), margin)
+            sets = pixel_sets(grow_masks(masks, mask_margin), margin)
             for s, keep in sets.items():
                 shares[s].append(keep.float().mean((-2, -1)).mean(1))
             for name, model in models.items():

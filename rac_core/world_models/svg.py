@@ -40,6 +40,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
 from torch.nn import functional as F
 
+from rac_core.images import grow_masks
+
 __all__ = [
     "Kind",
     "KINDS",
@@ -461,12 +463,7 @@ class SVG(nn.Module):
 
     def robot_masks(self, masks: torch.Tensor) -> torch.Tensor:
         """The masks this network treats as robot: bool [..., H, W] grown by ``spec.mask_margin`` pixels."""
-        margin = self.spec.mask_margin
-        if margin == 0:
-            return masks.bool()
-        flat = masks.reshape(-1, 1, *masks.shape[-2:]).to(torch.float32)
-        grown = F.max_pool2d(flat, 2 * margin + 1, stride=1, padding=margin)
-        return grown.reshape(masks.shape) > 0
+        return grow_masks(masks, self.spec.mask_margin)
 
     def _fold_masks(self, masks: torch.Tensor, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
         """Bool masks [N, F, H, W] -> (mask, keep = 1 - mask), each [N, F, k, H', W'] float."""

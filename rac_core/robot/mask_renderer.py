@@ -36,7 +36,7 @@ from rac_core.camera import Camera  # noqa: E402
 from rac_core.robot.decimate import decimated  # noqa: E402
 from rac_core.robot.kinematics import Kinematics  # noqa: E402
 from rac_core.robot.mujoco_model import robot_mjspec  # noqa: E402
-from rac_core.robot.raster import SilhouetteRasteriser, weld  # noqa: E402
+from rac_core.robot.raster import SilhouetteRasteriser, weld, wind_outward  # noqa: E402
 from rac_core.robot.spec import RobotSpec  # noqa: E402
 from rac_core.robot.variants import RobotVariant  # noqa: E402
 
@@ -86,8 +86,8 @@ class TorchMaskRenderer:
             work buffers grow with it (about 25 MB per 1000 at 64 x 48).
 
     Raises:
-        ValueError: no camera, cameras of different resolutions or repeated names, a non-positive
-            spacing, supersample, near plane or chunk size.
+        ValueError: no camera, cameras of different resolutions or repeated names, a negative
+            tolerance, a non-positive supersample, near plane or chunk size.
     """
 
     def __init__(
@@ -294,7 +294,7 @@ def _geom_triangles(model: mujoco.MjModel, g: int) -> np.ndarray:
     if kind == mujoco.mjtGeom.mjGEOM_BOX:
         corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64) * size
         quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
-        return _outward(corners[[tri for a, b, c, d in quads for tri in ((a, b, c), (a, c, d))]])
+        return wind_outward(corners[[tri for a, b, c, d in quads for tri in ((a, b, c), (a, c, d))]])
     # The round primitives as MuJoCo tessellates them: ``numslices`` facets around, ``numstacks`` bands.
     slices, stacks = int(model.vis.quality.numslices), int(model.vis.quality.numstacks)
     if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
@@ -306,19 +306,10 @@ def _geom_triangles(model: mujoco.MjModel, g: int) -> np.ndarray:
         caps = np.concatenate(
             [np.stack([np.tile([0, 0, z], (slices, 1)), rim, rim[nxt]], 1) for z, rim in ((size[1], top), (-size[1], bottom))]
         )
-        return _outward(np.concatenate([sides, caps]))
+        return wind_outward(np.concatenate([sides, caps]))
     if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
         theta, phi = np.meshgrid(np.linspace(0, np.pi, stacks + 1), np.linspace(0, 2 * np.pi, slices + 1), indexing="ij")
         grid = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], -1) * size[0]
         a, b, c, d = grid[:-1, :-1], grid[1:, :-1], grid[1:, 1:], grid[:-1, 1:]
-        return _outward(np.concatenate([np.stack([a, b, c], -2).reshape(-1, 3, 3), np.stack([a, c, d], -2).reshape(-1, 3, 3)]))
+        return wind_outward(np.concatenate([np.stack([a, b, c], -2).reshape(-1, 3, 3), np.stack([a, c, d], -2).reshape(-1, 3, 3)]))
     raise ValueError(f"geom {model.geom(g).name!r}: type {kind} is not supported by the mask renderer")
-
-
-def _outward(triangles: np.ndarray) -> np.ndarray:
-    """Triangles [T, 3, 3] of a convex solid around the origin, each wound so its normal points outward."""
-    normal = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
-    inward = (normal * triangles.mean(1)).sum(1) < 0
-    triangles = triangles.copy()
-    triangles[inward] = triangles[inward][:, [0, 2, 1]]
-    return triangles

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-__all__ = ["SilhouetteRasteriser", "weld"]
+__all__ = ["SilhouetteRasteriser", "weld", "wind_outward"]
 
 
 def weld(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -56,6 +56,16 @@ def weld(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     faces = inverse.reshape(-1, 3).astype(np.int64)
     keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
     return vertices, faces[keep]
+
+
+def wind_outward(triangles: np.ndarray) -> np.ndarray:
+    """Triangles [T, 3, 3] of a convex solid around the origin, each wound so its normal points outward
+    (counter-clockwise seen from outside, the front faces the rasteriser draws)."""
+    normal = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    inward = (normal * triangles.mean(1)).sum(1) < 0
+    triangles = triangles.copy()
+    triangles[inward] = triangles[inward][:, [0, 2, 1]]
+    return triangles
 
 
 @dataclass

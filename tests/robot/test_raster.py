@@ -14,7 +14,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from rac_core.config import CameraConfig
 from rac_core.robot.arm import ArmRobot, registered_spec
 from rac_core.robot.mask_renderer import TorchMaskRenderer
-from rac_core.robot.raster import SilhouetteRasteriser, weld
+from rac_core.robot.raster import SilhouetteRasteriser, weld, wind_outward
 from rac_core.sim.scene import SceneConfig, build_scene
 from rac_core.testing.robots import contract_views, data_masks, mask_iou, random_joints
 
@@ -55,14 +55,6 @@ def brute_force(triangles: np.ndarray, K: np.ndarray, H: int, W: int, near: floa
     return covered.reshape(H, W), clear.reshape(H, W)
 
 
-def _outward(triangles: np.ndarray) -> np.ndarray:
-    normal = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
-    flip = (normal * triangles.mean(1)).sum(1) < 0
-    out = triangles.copy()
-    out[flip] = triangles[flip][:, [0, 2, 1]]
-    return out
-
-
 def test_triangles_match_a_brute_force_reference() -> None:
     """Loose triangles (each its own outline, half of them seen from behind), some crossing the near
     plane, some behind the camera, some partly out of view: the covered pixel centres are exactly the
@@ -93,7 +85,7 @@ def test_closed_meshes_match_a_brute_force_reference() -> None:
     box = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float) * [0.4, 0.15, 0.1]
     quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
     cube = box[[t for p, q, r, s in quads for t in ((p, q, r), (p, r, s))]]
-    sphere, cube = (_outward(shape) for shape in (sphere, cube))  # closed: wound counter-clockwise from outside
+    sphere, cube = (wind_outward(shape) for shape in (sphere, cube))  # closed: wound counter-clockwise from outside
     fan = np.array([[[0.0, 0.0, 0.0], [0.5, 0.1, 0.0], [0.4, 0.4, 0.1]], [[0.0, 0.0, 0.0], [0.4, 0.4, 0.1], [0.0, 0.5, -0.1]]])
     rng = np.random.default_rng(1)
     for trial in range(6):

@@ -62,8 +62,8 @@ class CemPlanner(SeededPlanner):
             candidates = [torch.clamp(mean + std * noise, low, high)]
             if carried is not None:
                 candidates.append(carried)
-            still_at = sum(len(c) for c in candidates)
             if still is not None and iteration == 0:
+                still_at = sum(len(c) for c in candidates)
                 candidates.append(still)
             if cfg.keep_best:
                 # The mean itself is a candidate: on smooth objectives it beats every single sample.

@@ -80,4 +80,5 @@ def build(config: ConfigSource, *, registry: Registry | None = None) -> Controll
             f"world model {cfg.world_model.kind!r} predicts {world_model.image_size[0]}x{world_model.image_size[1]} "
             f"images but the cameras are {', '.join(f'{w}x{h}' for w, h in sorted(sizes))}"
         )
-    return Controller(context.robot, world_model, cost, planner, context.cameras, bounds, config=cfg, binary_gripper=cfg.action.binary_gripper)
+    return Controller(context.robot, world_model, cost, planner, context.cameras, bounds, config=cfg,
+                      binary_gripper=cfg.action.binary_gripper, gripper_at_deadline=cfg.action.gripper_at_deadline)

@@ -129,6 +129,11 @@ class ActionSpaceConfig(BaseModel):
         binary_gripper: the gripper command (5-D actions) is open (0) or closed (1): planned values
             are rounded at 0.5 before the rollout and before execution. A continuous command half
             closes the fingers, which grasps nothing and never occurs in grasping data.
+        gripper_at_deadline: the gripper command (5-D actions) may change only on the last action
+            before the goal is due (the plan's horizon, or a task goal's deadline); every earlier
+            action keeps the current command, and a last action that changes it does not move
+            the hand. So the hand closes where a pick goal put it, instead of closing on the way
+            down or sweeping the block away, which the world term cannot see under the hand.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -136,6 +141,7 @@ class ActionSpaceConfig(BaseModel):
     low: tuple[Finite, ...] = (-0.05, -0.05)
     high: tuple[Finite, ...] = (0.05, 0.05)
     binary_gripper: bool = False
+    gripper_at_deadline: bool = False
 
     @model_validator(mode="after")
     def _check(self) -> "ActionSpaceConfig":
@@ -146,8 +152,9 @@ class ActionSpaceConfig(BaseModel):
         bad = [i for i, (lo, hi) in enumerate(zip(self.low, self.high)) if not lo <= hi]
         if bad:
             raise ValueError(f"low must not exceed high, but does on dimension(s) {bad}: low={self.low} high={self.high}")
-        if self.binary_gripper and len(self.low) != 5:
-            raise ValueError(f"binary_gripper needs 5-D actions (dx, dy, dz, dyaw, gripper), got {len(self.low)}-D")
+        for name in ("binary_gripper", "gripper_at_deadline"):
+            if getattr(self, name) and len(self.low) != 5:
+                raise ValueError(f"{name} needs 5-D actions (dx, dy, dz, dyaw, gripper), got {len(self.low)}-D")
         return self
 
     @property

@@ -89,11 +89,14 @@ class Goal:
         images: [V, H, W, 3] uint8 goal images; rac's goals show the world without the robot.
         ee_pose: optional [4] goal end-effector (x, y, z, yaw), used by costs with a robot term.
         exclusion_mask: optional [V, H, W] bool pixels to ignore in the goal (e.g. a human arm).
+        gripper: optional goal gripper command in [0, 1] (0 open, 1 closed), used by costs with a
+            robot term (a pick goal: the hand closed on the object).
     """
 
     images: torch.Tensor
     ee_pose: torch.Tensor | None = None
     exclusion_mask: torch.Tensor | None = None
+    gripper: float | None = None
 
 
 @dataclass

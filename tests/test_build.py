@@ -101,6 +101,45 @@ def test_a_binary_gripper_is_rounded_in_every_candidate_and_the_executed_action(
         rac_core.build(small(action={"low": [-0.03, -0.03], "high": [0.03, 0.03], "binary_gripper": True}))
 
 
+def test_gripper_at_deadline_changes_the_gripper_only_on_a_still_last_action_and_a_horizon_truncates_the_plan() -> None:
+    from rac_core.sim.env import TabletopEnv
+    from rac_core.sim.tasks import PickPlaceTask
+
+    action = {"low": [-0.03, -0.03, -0.03, -0.4, 0.0], "high": [0.03, 0.03, 0.03, 0.4, 1.0], "binary_gripper": True, "gripper_at_deadline": True}
+    planner = {"kind": "cem", "samples": 20, "elites": 4, "iterations": 2, "horizon": 5}
+    controller = rac_core.build(
+        small(world_model={"kind": "static", "action_dim": 5}, action=action, cost={"kind": "ra", "ee_weight": 0.05}, planner=planner)
+    )
+    seen = []
+    rollout = controller.robot.rollout
+
+    def recording_rollout(state, actions, cameras):
+        seen.append(actions.clone())
+        return rollout(state, actions, cameras)
+
+    controller.robot.rollout = recording_rollout
+    task = PickPlaceTask()
+    env = TabletopEnv(controller.robot.spec, task.scene())
+    instance = task.sample(0)
+    observation = task.reset(env, instance).to_observation()  # gripper open
+    goal = task.goals(env, instance)[0]  # closed
+    env.close()
+    step = controller.plan(observation, goal, horizon=3)
+    assert {tuple(a.shape[1:]) for a in seen} == {(3, 5)}, "only the actions up to the goal's deadline are predicted"
+    candidates = torch.cat(seen)
+    assert set(candidates[:, :-1, 4].unique().tolist()) == {0.0}, "earlier actions keep the current (open) command"
+    assert set(candidates[:, -1, 4].unique().tolist()) == {0.0, 1.0}, "the last one is planned"
+    closing, staying = candidates[:, -1, 4] == 1.0, candidates[:, -1, 4] == 0.0
+    assert torch.all(candidates[closing, -1, :4] == 0.0), "the hand holds still while the fingers close"
+    assert torch.any(candidates[staying, -1, :4] != 0.0), "an action that keeps the gripper moves freely"
+    assert step.plan.shape == (3, 5) and step.plan[-1, 4] == 1.0, "the goal's gripper (closed) is met at the deadline"
+    assert step.action[4] == 0.0
+    with pytest.raises(ValueError, match="horizon must be at least 1"):
+        controller.plan(observation, goal, horizon=0)
+    with pytest.raises(ConfigError, match="gripper_at_deadline needs 5-D actions"):
+        rac_core.build(small(action={"low": [-0.03, -0.03], "high": [0.03, 0.03], "gripper_at_deadline": True}))
+
+
 def test_world_model_action_dim_must_match_the_action_space() -> None:
     with pytest.raises(BuildError, match="takes 5-D actions but the action space has 2 dimensions"):
         rac_core.build(small(world_model={"kind": "static", "action_dim": 5}))

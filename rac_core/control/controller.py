@@ -40,7 +40,9 @@ class Controller:
     The planner only ever sees ``objective(actions [B, T, A]) -> cost [B]``; the controller builds
     that objective from the robot's analytical dynamics P_r (masks, ee states), the world model P_w
     and the cost. With ``binary_gripper`` the gripper command (the 5th action dimension) is rounded
-    to 0 or 1 in every candidate and in the executed plan.
+    to 0 or 1 in every candidate and in the executed plan; with ``gripper_at_deadline`` it keeps
+    the observed command on every action but the last one before the goal is due, and that one
+    holds the hand still when it changes the command.
     """
 
     def __init__(
@@ -53,11 +55,13 @@ class Controller:
         bounds: ActionBounds,
         config: ControllerConfig | None = None,
         binary_gripper: bool = False,
+        gripper_at_deadline: bool = False,
     ) -> None:
         if not cameras:
             raise ValueError("a controller needs at least one camera")
-        if binary_gripper and bounds.dim != 5:
-            raise ValueError(f"binary_gripper needs 5-D actions (dx, dy, dz, dyaw, gripper), got {bounds.dim}-D bounds")
+        for name, value in (("binary_gripper", binary_gripper), ("gripper_at_deadline", gripper_at_deadline)):
+            if value and bounds.dim != 5:
+                raise ValueError(f"{name} needs 5-D actions (dx, dy, dz, dyaw, gripper), got {bounds.dim}-D bounds")
         self.robot = robot
         self.world_model = world_model
         self.cost = cost
@@ -66,6 +70,7 @@ class Controller:
         self.bounds = bounds
         self.config = config  # what it was built from (None when assembled by hand)
         self.binary_gripper = binary_gripper
+        self.gripper_at_deadline = gripper_at_deadline
 
     def reset(self) -> None:
         """Start a new episode (drops the planner's warm start)."""
@@ -77,8 +82,15 @@ class Controller:
         if close is not None:
             close()
 
-    def objective(self, observation: Observation, goal: Goal) -> Objective:
-        """``objective(actions [B, T, A]) -> cost [B]`` for one observation and goal."""
+    def objective(self, observation: Observation, goal: Goal, horizon: int | None = None) -> Objective:
+        """``objective(actions [B, T, A]) -> cost [B]`` for one observation and goal.
+
+        With ``horizon`` only the first ``horizon`` actions of each candidate are predicted and
+        scored (a goal due in fewer actions than the planner's horizon: its cost is the outcome at
+        the deadline, not after actions that will never be executed for it).
+        """
+        if horizon is not None and horizon < 1:
+            raise ValueError(f"horizon must be at least 1 action, got {horizon}")
         self._check_images(observation.images, "observation")
         self._check_images(goal.images, "goal")
         if observation.robot_masks is None:
@@ -87,10 +99,11 @@ class Controller:
             observation = replace(observation, robot_masks=masks)
         start_images = to_model(observation.images)
         start_masks = observation.robot_masks.bool()
+        gripper = observation.robot_state.gripper
 
         @torch.no_grad()
         def evaluate(actions: torch.Tensor) -> torch.Tensor:
-            actions = self.command(actions)
+            actions = self.command(actions if horizon is None else actions[:, :horizon], gripper)
             robot = self.robot.rollout(observation.robot_state, actions, self.cameras)
             prediction = self.world_model.predict(observation, actions, robot)
             prediction = replace(
@@ -106,9 +119,10 @@ class Controller:
 
         return evaluate
 
-    def plan(self, observation: Observation, goal: Goal) -> PlanStep:
-        """Plan from one observation; the first action of the plan is the one to execute."""
-        objective = self.objective(observation, goal)
+    def plan(self, observation: Observation, goal: Goal, horizon: int | None = None) -> PlanStep:
+        """Plan from one observation; the first action of the plan is the one to execute. With
+        ``horizon``, the goal is due after that many actions (see :meth:`objective`)."""
+        objective = self.objective(observation, goal, horizon)
         evaluations = 0
 
         def counted(actions: torch.Tensor) -> torch.Tensor:
@@ -117,16 +131,29 @@ class Controller:
             return objective(actions)
 
         start = time.perf_counter()
-        plan = self.command(self._checked_plan(self.planner.plan(counted, self.bounds)))
+        plan = self._checked_plan(self.planner.plan(counted, self.bounds))
         seconds = time.perf_counter() - start
+        plan = self.command(plan if horizon is None else plan[:horizon], observation.robot_state.gripper)
         cost = float(objective(plan.unsqueeze(0))[0])
         return PlanStep(action=plan[0], plan=plan, cost=cost, seconds=seconds, evaluations=evaluations)
 
-    def command(self, actions: torch.Tensor) -> torch.Tensor:
-        """Planned actions ``[..., A]`` as the robot executes them (binary gripper rounded)."""
-        if not self.binary_gripper:
-            return actions
-        return torch.cat([actions[..., :4], (actions[..., 4:] >= 0.5).to(actions.dtype)], dim=-1)
+    def command(self, actions: torch.Tensor, gripper: torch.Tensor | float | None = None) -> torch.Tensor:
+        """Planned actions ``[..., T, A]`` as the robot executes them: the binary gripper rounded and,
+        with ``gripper_at_deadline``, every action but the last holding the current ``gripper``
+        command (needed then) and a last action that changes it not moving the hand."""
+        if self.binary_gripper:
+            actions = torch.cat([actions[..., :4], (actions[..., 4:] >= 0.5).to(actions.dtype)], dim=-1)
+        if self.gripper_at_deadline:
+            if gripper is None:
+                raise ValueError("gripper_at_deadline needs the current gripper command")
+            current = torch.as_tensor(gripper, dtype=actions.dtype, device=actions.device).reshape(())
+            actions = actions.clone()
+            actions[..., :-1, 4] = current
+            # A last action that changes the gripper holds the hand still: the fingers close where
+            # the hand arrived instead of sweeping the object away on the way.
+            changes = actions[..., -1, 4] != current
+            actions[..., -1, :4] = torch.where(changes.unsqueeze(-1), torch.zeros_like(actions[..., -1, :4]), actions[..., -1, :4])
+        return actions
 
     def act(self, observation: Observation, goal: Goal) -> torch.Tensor:
         """The action ``[A]`` to execute now."""

@@ -62,6 +62,8 @@ class Task(Protocol):
 
     def goal_index(self, step: int) -> int: ...
 
+    def actions_left(self, step: int) -> int | None: ...
+
     def distance(self, observation: EnvObservation, instance: object) -> float: ...
 
     def success(self, observation: EnvObservation, instance: object) -> bool: ...
@@ -157,7 +159,9 @@ class EpisodeFrames:
 
 
 def run_episode(controller: Controller, env: TabletopEnv, task: Task, instance: object) -> tuple[EpisodeResult, EpisodeFrames]:
-    """Run ``task.steps`` closed-loop MPC steps from ``instance`` and report what happened."""
+    """Run ``task.steps`` closed-loop MPC steps from ``instance`` and report what happened.
+
+    A goal with a deadline (``task.actions_left``) is planned for up to its deadline only."""
     controller.reset()
     observation = task.reset(env, instance)
     goals = task.goals(env, instance)
@@ -175,7 +179,7 @@ def run_episode(controller: Controller, env: TabletopEnv, task: Task, instance: 
     for step in range(task.steps):
         index = task.goal_index(step)
         follow_free_cores()  # other work on the machine may have started or stopped
-        plan = controller.plan(observation.to_observation(), goals[index])
+        plan = controller.plan(observation.to_observation(), goals[index], horizon=task.actions_left(step))
         action = plan.action.detach().cpu().numpy().astype(np.float64)
         observation = env.step(action)
         frames.append(observation.images)

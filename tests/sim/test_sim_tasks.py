@@ -97,6 +97,9 @@ def test_pick_place_goals(make_env) -> None:
     ee = task.goal_ee_poses(env, instance)
     np.testing.assert_allclose(ee[1] - ee[0], [0.0, 0.0, task.config.lift_height, 0.0])
     assert [task.goal_index(t) for t in (0, 4, 5, 9, 10, 14, 20)] == [0, 0, 1, 1, 2, 2, 2]
+    assert [task.actions_left(t) for t in (0, 4, 5, 9, 10, 14, 20)] == [5, 1, 5, 1, 5, 1, 1]
+    assert [g.gripper for g in goals] == [1.0, 1.0, 0.0], "closed on the block, held, released"
+    assert env.scene.config.grip_force == task.config.grip_force
     assert task.config.steps == 15
     assert_no_robot_in_goal_renders(env)
 
@@ -115,6 +118,31 @@ def test_scripted_pick_and_place_succeeds(make_env, robot: str) -> None:
             heights.append(obs.object_poses[0, 2])
         assert max(heights) > task.config.block.half_height + 0.06, "the block was lifted"
         assert task.success(obs, instance), f"seed {seed}: {task.distance(obs, instance):.3f} m from the goal"
+
+
+@pytest.mark.parametrize("robot", ["franka", "so101"])
+def test_a_grasp_a_few_millimetres_off_still_lifts_the_block(make_env, robot: str) -> None:
+    """A planner puts the hand within millimetres of the grasp pose, not on it: at the task's grip
+    force the fingers still hold the block when they close off-centre across or above it."""
+    env, task = make_env(robot, "pick_place"), PickPlaceTask()
+    instance = task.sample(0)
+    pick = task.goal_ee_poses(env, instance)[0]
+
+    def go(target: np.ndarray, gripper: float, obs):
+        delta = target - obs.ee_pose
+        delta[3] = (delta[3] + np.pi) % (2 * np.pi) - np.pi
+        return env.step(np.array([*delta, gripper]))
+
+    for offset in ([0.0, 0.005, 0.0], [0.0, -0.005, 0.0], [0.0, 0.0, 0.005]):
+        obs = task.reset(env, instance)
+        start_height = obs.object_poses[0, 2]
+        grasp = pick + np.array([*offset, 0.0])
+        obs = go(grasp + [0.0, 0.0, 0.03, 0.0], 0.0, obs)
+        obs = go(grasp, 0.0, obs)
+        obs = go(grasp, 1.0, obs)
+        for _ in range(3):
+            obs = go(obs.ee_pose + [0.0, 0.0, 0.03, 0.0], 1.0, obs)
+        assert obs.object_poses[0, 2] - start_height > 0.05, f"{robot}: the block slipped out with the hand {offset} m off"
 
 
 def test_pick_place_needs_its_scene(make_env) -> None:

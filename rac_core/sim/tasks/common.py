@@ -22,8 +22,9 @@ def with_others_parked(env: TabletopEnv, first: np.ndarray) -> np.ndarray:
     return np.stack(poses)
 
 
-def goal(env: TabletopEnv, object_pose: np.ndarray, ee_pose: np.ndarray | None = None) -> Goal:
-    """A goal with the object-only image(s) of the task object at ``object_pose`` ([3] on the table or [7])."""
+def goal(env: TabletopEnv, object_pose: np.ndarray, ee_pose: np.ndarray | None = None, gripper: float | None = None) -> Goal:
+    """A goal with the object-only image(s) of the task object at ``object_pose`` ([3] on the table or
+    [7]), and optionally the robot's goal end-effector pose [4] and gripper command."""
     images = env.render_world(with_others_parked(env, object_pose))
     ee = None if ee_pose is None else torch.as_tensor(np.asarray(ee_pose, dtype=np.float32))
-    return Goal(images=torch.from_numpy(images), ee_pose=ee)
+    return Goal(images=torch.from_numpy(images), ee_pose=ee, gripper=gripper)

@@ -5,11 +5,13 @@ position. The controller gets three goals in turn, ``steps_per_goal`` actions ea
 
 1. pick: the gripper closed on the block where it lies;
 2. lift: the block held ``lift_height`` above the table;
-3. place: the block resting on the platform at the goal.
+3. place: the block released on the platform at the goal.
 
 Each goal has an object-only image (robot hidden, block at the goal pose; for the lift goal the
-block is drawn floating at the lift height) and a goal end-effector pose, for costs with a robot
-term (the paper weighs an end-effector L2 term against the image term here). The end-effector
+block is drawn floating at the lift height), a goal end-effector pose and a goal gripper command,
+for costs with a robot term (the paper weighs an end-effector L2 term against the image term
+here; the gripper command is ours: the world term cannot see a block hidden in the hand). Every goal
+is due when the next takes over (:meth:`PickPlaceTask.actions_left`), so plans are scored there. The end-effector
 poses depend on where each robot holds the block (:func:`rac_core.sim.grasp.measure_grasp`); the
 block's start and goals depend only on the seed, so every robot gets the same instances.
 Success: the block's centre ends within ``success_threshold`` of the place goal (3-D distance, so
@@ -35,6 +37,7 @@ from rac_core.sim.tasks.common import goal, with_others_parked
 __all__ = ["PickPlaceTaskConfig", "PickPlaceInstance", "PickPlaceTask", "GOALS"]
 
 GOALS = ("pick", "lift", "place")
+GOAL_GRIPPER = (1.0, 1.0, 0.0)  # closed on the block, still closed, released on the platform
 
 
 def _default_platform() -> PlatformConfig:
@@ -65,6 +68,10 @@ class PickPlaceTaskConfig(BaseModel):
         ee_noise: ... with this much uniform noise per axis.
         steps_per_goal: actions per goal (the paper: 5).
         success_threshold: success when the block ends within this distance of the place goal.
+        grip_force: newtons the gripper squeezes with (the scene's ``grip_force``). A Panda
+            squeezes with up to 70 N; at the scenes' default 10 N a block held 5 mm off the pad
+            centre, or 5 mm high, spins out of the Panda's and the SO-101's fingers, at 30 N
+            neither does.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -80,6 +87,7 @@ class PickPlaceTaskConfig(BaseModel):
     ee_noise: float = Field(0.015, ge=0)
     steps_per_goal: int = Field(5, ge=1)
     success_threshold: float = Field(0.025, gt=0)
+    grip_force: float = Field(30.0, gt=0, allow_inf_nan=False)
 
     @property
     def steps(self) -> int:
@@ -87,9 +95,10 @@ class PickPlaceTaskConfig(BaseModel):
         return len(GOALS) * self.steps_per_goal
 
     def scene(self, base: SceneConfig | None = None) -> SceneConfig:
-        """``base`` (default scene) with the task's block as object 0 and its platform."""
+        """``base`` (default scene) with the task's block as object 0, its platform and grip force."""
         base = base or SceneConfig()
-        return base.model_copy(update={"objects": [self.block, *base.objects[1:]], "platform": self.platform})
+        update = {"objects": [self.block, *base.objects[1:]], "platform": self.platform, "grip_force": self.grip_force}
+        return base.model_copy(update=update)
 
 
 @dataclass(frozen=True)
@@ -202,21 +211,33 @@ class PickPlaceTask:
         grasp = self.grasp(env)
         yaw = self.grip_yaw(instance.object_start[2])
         lift = self.config.lift_height
-        pick = grasp.tool_xy(instance.object_start[:2], yaw, held=True)
+        # The hand closes where it came down (the block slides into the hold) and rises straight up.
+        pick = grasp.tool_xy(instance.object_start[:2], yaw, held=False)
         place = grasp.tool_xy(instance.object_place[:2], yaw, held=True)
         raised = grasp.height + 2 * self.config.platform.size[2]
         return np.array([[*pick, grasp.height, yaw], [*pick, grasp.height + lift, yaw], [*place, raised, yaw]])
 
     def goals(self, env: TabletopEnv, instance: PickPlaceInstance) -> list[Goal]:
-        """The pick, lift and place goals: object-only images and end-effector poses."""
+        """The pick, lift and place goals: object-only images, end-effector poses and gripper
+        commands (:data:`GOAL_GRIPPER`)."""
         poses, ee = self.goal_object_poses(instance), self.goal_ee_poses(env, instance)
-        return [goal(env, pose, ee_pose) for pose, ee_pose in zip(poses, ee)]
+        return [goal(env, pose, ee_pose, gripper) for pose, ee_pose, gripper in zip(poses, ee, GOAL_GRIPPER)]
 
     def goal_index(self, step: int) -> int:
         """Which goal (0 pick, 1 lift, 2 place) action ``step`` (0-based) works toward."""
         if step < 0:
             raise ValueError(f"step must be >= 0, got {step}")
         return min(step // self.config.steps_per_goal, len(GOALS) - 1)
+
+    def actions_left(self, step: int) -> int:
+        """Actions left for the goal of action ``step`` (0-based), this one included: the goal is
+        due when the next one takes over, so plans are scored there (the last goal: at the end)."""
+        if step < 0:
+            raise ValueError(f"step must be >= 0, got {step}")
+        per_goal = self.config.steps_per_goal
+        if step >= (len(GOALS) - 1) * per_goal:
+            return max(1, self.steps - step)
+        return per_goal - step % per_goal
 
     def distance(self, observation: EnvObservation, instance: PickPlaceInstance) -> float:
         """Distance (metres) of the block's centre from the place goal."""

@@ -143,6 +143,10 @@ class PushTask:
         """Which goal action ``step`` pursues: always the only one."""
         return 0
 
+    def actions_left(self, step: int) -> None:
+        """The push goal has no deadline within the plan: every plan is scored at its horizon."""
+        return None
+
     def distance(self, observation: EnvObservation, instance: PushInstance) -> float:
         """Distance (metres) of the first object's centre from its goal, in the table plane."""
         return float(np.linalg.norm(observation.object_poses[0, :2] - instance.object_goal[:2]))

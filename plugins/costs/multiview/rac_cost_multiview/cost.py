@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any, Literal
 
 import torch
@@ -180,5 +181,6 @@ def _view(prediction: Prediction, v: int) -> Prediction:
 
 
 def _goal_view(goal: Goal, v: int) -> Goal:
+    """View ``v`` of ``goal``; its robot-state fields (end-effector pose, gripper) are kept."""
     mask = None if goal.exclusion_mask is None else goal.exclusion_mask[v : v + 1]
-    return Goal(images=goal.images[v : v + 1], ee_pose=goal.ee_pose, exclusion_mask=mask)
+    return replace(goal, images=goal.images[v : v + 1], exclusion_mask=mask)

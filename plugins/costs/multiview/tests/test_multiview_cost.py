@@ -63,6 +63,15 @@ def test_all_steps_equals_inner_all_steps(data):
     torch.testing.assert_close(cost(prediction, goal), (per_view[0] + per_view[1]) / 2)
 
 
+def test_the_goal_gripper_reaches_the_inner_cost(data):
+    prediction, goal = data
+    prediction.robot.ee_state[..., 4] = 0.0  # open in every candidate
+    cost = _build(inner={"kind": "ra", "ee_weight": 1.0, "gripper_weight": 0.2})
+    before = cost(prediction, goal)
+    goal.gripper = 1.0  # the goal wants it closed
+    torch.testing.assert_close(cost(prediction, goal) - before, torch.full((4,), 0.2))
+
+
 def test_a_change_in_one_view_changes_the_cost(data):
     prediction, goal = data
     cost = _build(inner={"kind": "ra"}, weights=[1.0, 1.0])

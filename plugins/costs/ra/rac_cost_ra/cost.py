@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import torch
@@ -24,6 +25,11 @@ class RobotAwareCostConfig(ComponentConfig):
     Attributes:
         ee_weight: weight of the end-effector term; 0 (pushing) gives the world-only cost, > 0 needs
             goals with an ``ee_pose``.
+        yaw_weight: metres of end-effector error one radian of yaw error counts as (0: position
+            only, the paper's term); a grasp needs the fingers turned to the object's faces.
+        gripper_weight: metres of end-effector error a wrong gripper command (open vs closed)
+            counts as, for goals that give a ``gripper``; far above any reachable position error
+            by default, so the goal's gripper state is met first.
         steps: ``"last"`` scores the final predicted step only; ``"all"`` sums the per-step costs.
         hidden: world pixels under the predicted robot: ``"exclude"`` drops them (the paper's
             cost); ``"last_seen"`` scores them with the value they had when last visible
@@ -33,6 +39,8 @@ class RobotAwareCostConfig(ComponentConfig):
 
     kind: str = "ra"
     ee_weight: float = Field(0.0, ge=0.0)
+    yaw_weight: float = Field(0.0, ge=0.0)
+    gripper_weight: float = Field(0.1, ge=0.0)
     steps: Steps = "last"
     hidden: Hidden = "exclude"
 
@@ -47,15 +55,26 @@ class RobotAwareCost:
     ``hidden="last_seen"`` pixels under the predicted robot count with their last visible value
     and only never-seen ones are dropped. A step whose pixels are all excluded has a world term
     of 0. The robot term is the Euclidean distance between predicted and goal end-effector
-    positions (x, y, z), in metres.
+    positions (x, y, z), in metres, plus ``yaw_weight`` times the yaw error (radians, wrapped) and,
+    when the goal gives a gripper command, ``gripper_weight`` times the gripper error.
     """
 
-    def __init__(self, ee_weight: float = 0.0, steps: Steps = "last", hidden: Hidden = "exclude") -> None:
-        if ee_weight < 0:
-            raise ValueError(f"ee_weight must be >= 0, got {ee_weight}")
+    def __init__(
+        self,
+        ee_weight: float = 0.0,
+        steps: Steps = "last",
+        hidden: Hidden = "exclude",
+        yaw_weight: float = 0.0,
+        gripper_weight: float = 0.1,
+    ) -> None:
+        for name, value in (("ee_weight", ee_weight), ("yaw_weight", yaw_weight), ("gripper_weight", gripper_weight)):
+            if not value >= 0:
+                raise ValueError(f"{name} must be >= 0, got {value}")
         if hidden not in ("exclude", "last_seen"):
             raise ValueError(f"hidden must be 'exclude' or 'last_seen', got {hidden!r}")
         self.ee_weight = ee_weight
+        self.yaw_weight = yaw_weight
+        self.gripper_weight = gripper_weight
         self.steps = steps
         self.hidden = hidden
 
@@ -66,14 +85,21 @@ class RobotAwareCost:
 
     @classmethod
     def from_config(cls, config: RobotAwareCostConfig, context: BuildContext) -> "RobotAwareCost":
-        return cls(ee_weight=config.ee_weight, steps=config.steps, hidden=config.hidden)
+        return cls(
+            ee_weight=config.ee_weight,
+            steps=config.steps,
+            hidden=config.hidden,
+            yaw_weight=config.yaw_weight,
+            gripper_weight=config.gripper_weight,
+        )
 
     def __call__(self, prediction: Prediction, goal: Goal) -> torch.Tensor:
         """Cost ``[B]``.
 
         Uses ``prediction.images [B, T, V, 3, H, W]``, ``prediction.robot.masks [B, T, V, H, W]``,
         ``prediction.robot.ee_pose [B, T, 4]`` (only when ``ee_weight > 0``) and the goal's
-        ``images [V, H, W, 3]``, ``exclusion_mask [V, H, W]`` and ``ee_pose [4]``; with
+        ``images [V, H, W, 3]``, ``exclusion_mask [V, H, W]``, ``ee_pose [4]`` and ``gripper``
+        (with ``ee_weight > 0``, ``prediction.robot.ee_state [B, T, 5]`` for it); with
         ``hidden="last_seen"`` also ``prediction.start_images`` and ``start_masks``.
         """
         images = prediction.images
@@ -99,9 +125,25 @@ class RobotAwareCost:
         pixels = excluded.flatten(2).logical_not().sum(dim=2).to(images.dtype)  # world pixels [B, S]
         per_step = squared / (3.0 * pixels.clamp_min(1.0))
         if self.ee_weight > 0:
-            distance = _ee_distance(prediction.robot.ee_pose, goal, prediction.images.shape[:2])  # [B, T]
-            per_step = per_step + self.ee_weight * distance[:, steps]
+            per_step = per_step + self.ee_weight * self._robot_term(prediction, goal)[:, steps]
         return per_step.sum(dim=1)
+
+    def _robot_term(self, prediction: Prediction, goal: Goal) -> torch.Tensor:
+        """End-effector error ``[B, T]`` in metres: position, weighted yaw and gripper errors."""
+        robot = prediction.robot
+        batch_time = prediction.images.shape[:2]
+        term = _ee_distance(robot.ee_pose, goal, batch_time)
+        if self.yaw_weight > 0:
+            error = robot.ee_pose[..., 3] - goal.ee_pose[3].to(robot.ee_pose)  # type: ignore[union-attr]
+            term = term + self.yaw_weight * torch.remainder(error + math.pi, 2 * math.pi).sub(math.pi).abs()
+        if goal.gripper is not None and self.gripper_weight > 0:
+            if tuple(robot.ee_state.shape) != (*batch_time, 5):
+                raise ValueError(
+                    f"the goal gives a gripper command but predicted ee_state has shape {tuple(robot.ee_state.shape)}, "
+                    f"expected [B, T, 5] = {[*batch_time, 5]}"
+                )
+            term = term + self.gripper_weight * (robot.ee_state[..., 4] - float(goal.gripper)).abs()
+        return term
 
 
 

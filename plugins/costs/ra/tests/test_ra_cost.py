@@ -91,6 +91,29 @@ def test_ee_term_ignores_yaw(data):
     torch.testing.assert_close(RobotAwareCost(ee_weight=1.0)(prediction, goal), before)
 
 
+def test_yaw_term_weighs_the_wrapped_yaw_error(data):
+    prediction, goal = data
+    position_only = RobotAwareCost(ee_weight=2.0)(prediction, goal)
+    error = prediction.robot.ee_pose[:, -1, 3] - goal.ee_pose[3]
+    wrapped = torch.remainder(error + torch.pi, 2 * torch.pi) - torch.pi
+    with_yaw = RobotAwareCost(ee_weight=2.0, yaw_weight=0.1)(prediction, goal)
+    torch.testing.assert_close(with_yaw, position_only + 2.0 * 0.1 * wrapped.abs())
+    prediction.robot.ee_pose[..., 3] += 2 * torch.pi  # a full turn is the same yaw
+    torch.testing.assert_close(RobotAwareCost(ee_weight=2.0, yaw_weight=0.1)(prediction, goal), with_yaw)
+
+
+def test_gripper_term_counts_only_for_goals_with_a_gripper(data):
+    prediction, goal = data
+    prediction.robot.ee_state[..., 4] = torch.tensor([0.0, 1.0, 0.0, 1.0])[:, None]
+    no_gripper = RobotAwareCost(ee_weight=2.0, gripper_weight=0.3)(prediction, goal)
+    goal.gripper = 1.0
+    closed = RobotAwareCost(ee_weight=2.0, gripper_weight=0.3)(prediction, goal)
+    torch.testing.assert_close(closed - no_gripper, torch.tensor([0.6, 0.0, 0.6, 0.0]))
+    prediction.robot.ee_state = prediction.robot.ee_state[..., :4]
+    with pytest.raises(ValueError, match=r"gripper command but predicted ee_state has shape \(4, 3, 4\)"):
+        RobotAwareCost(ee_weight=2.0)(prediction, goal)
+
+
 def test_ee_weight_without_goal_pose_is_a_clear_error(data):
     prediction, goal = data
     with pytest.raises(ValueError, match="ee_pose"):
@@ -127,9 +150,12 @@ def test_exclusion_mask_shape_mismatch_is_a_value_error(data):
         RobotAwareCost()(prediction, goal)
 
 
-def test_config_rejects_negative_ee_weight():
-    with pytest.raises(ValidationError, match="ee_weight"):
-        RobotAwareCostConfig(ee_weight=-1.0)
+@pytest.mark.parametrize("name", ["ee_weight", "yaw_weight", "gripper_weight"])
+def test_config_and_constructor_reject_negative_weights(name):
+    with pytest.raises(ValidationError, match=name):
+        RobotAwareCostConfig(**{name: -1.0})
+    with pytest.raises(ValueError, match=f"{name} must be >= 0"):
+        RobotAwareCost(**{name: -1.0})
 
 
 class TestRobotAwareCostLastSeen(CostContract):

@@ -9,7 +9,7 @@ world_model: {kind: simulator, action_dim: 5, task: pick_place}
 # lambda = 0.05: the end-effector term (metres) weighs about as much as the world term; the yaw
 # term turns the fingers to the block's faces, the gripper term meets each goal's gripper command.
 cost: {kind: ra, ee_weight: 0.05, yaw_weight: 0.05, gripper_weight: 0.1}
-planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5}
+planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5, keep_best: true}
 cameras:
   - {name: front, width: 64, height: 48, eye: [0.32, 0.22, 0.38], target: [-0.04, 0.0, 0.03], fovy_deg: 55}
 action:

@@ -222,10 +222,15 @@ class PickPlaceSettings(_Settings):
             term weigh about the same, as in the paper (measured: the image term spreads 0.02-0.12
             times as much as the end-effector distance in metres; docs/experiments.md). The
             ``pixel`` cost has no such term.
+        yaw_weight, gripper_weight: the ``ra`` cost's yaw and gripper terms (metres per radian,
+            metres per wrong gripper command; see :class:`rac_cost_ra.RobotAwareCostConfig`): the
+            fingers turned to the block's faces, each goal's gripper command met.
         planner: planner config.
         action_low, action_high: bounds of one (dx, dy, dz, dyaw, gripper) action.
         binary_gripper: round the planned gripper command to open / closed, as in the grasping
             data (see :class:`rac_core.config.ActionSpaceConfig`).
+        gripper_at_deadline: the gripper changes only on a goal's last action, with the hand
+            still (see :class:`rac_core.config.ActionSpaceConfig`); for every controller alike.
         robots: the targets controlled (default: every target).
         gifs: write a GIF per episode.
     """
@@ -236,10 +241,13 @@ class PickPlaceSettings(_Settings):
     views: list[int] = Field(default_factory=lambda: [1, 2], min_length=1)
     controllers: list[ControllerChoice] = Field(default_factory=_default_controllers, min_length=1)
     ee_weight: float = Field(0.05, ge=0.0, allow_inf_nan=False)
+    yaw_weight: float = Field(0.05, ge=0.0, allow_inf_nan=False)
+    gripper_weight: float = Field(0.1, ge=0.0, allow_inf_nan=False)
     planner: dict[str, Any] = Field(default_factory=_default_planner)
     action_low: tuple[Finite, Finite, Finite, Finite, Finite] = (-0.03, -0.03, -0.03, -0.4, 0.0)
     action_high: tuple[Finite, Finite, Finite, Finite, Finite] = (0.03, 0.03, 0.03, 0.4, 1.0)
     binary_gripper: bool = True
+    gripper_at_deadline: bool = True
     robots: list[str] | None = None
     gifs: bool = True
 
@@ -601,8 +609,10 @@ def _control(runner: StageRunner, config: TransferConfig, target: str, choice: C
 
 
 def _controller(config: TransferConfig, target: str, choice: ControllerChoice, model: Stage | None, task_name: str, cost: dict[str, Any],
-                planner: dict[str, Any], cameras: list, low: tuple[float, ...], high: tuple[float, ...], binary_gripper: bool = False) -> dict[str, Any]:
-    """The controller config of ``choice`` on ``target`` for ``task_name`` (``rac_core.build`` input)."""
+                planner: dict[str, Any], cameras: list, low: tuple[float, ...], high: tuple[float, ...],
+                gripper: dict[str, bool] | None = None) -> dict[str, Any]:
+    """The controller config of ``choice`` on ``target`` for ``task_name`` (``rac_core.build`` input);
+    ``gripper``: the action space's gripper options that are on."""
     world_model: dict[str, Any] = {"kind": choice.world_model, "action_dim": len(low)}
     if model is not None:
         world_model["checkpoint"] = model.result["checkpoint"]
@@ -614,7 +624,7 @@ def _controller(config: TransferConfig, target: str, choice: ControllerChoice, m
         "cost": cost,
         "planner": planner,
         "cameras": [camera.model_dump(mode="json") for camera in cameras],
-        "action": {"low": list(low), "high": list(high), **({"binary_gripper": True} if binary_gripper else {})},
+        "action": {"low": list(low), "high": list(high), **{name: True for name, on in (gripper or {}).items() if on}},
         "device": config.train.device,
         "seed": config.seed,
     }
@@ -657,10 +667,12 @@ def _pick_place(runner: StageRunner, config: TransferConfig) -> tuple[list[dict[
         for views in pp.views:
             for choice in pp.controllers:
                 model = models.get(choice.world_model)
-                inner: dict[str, Any] = {"kind": choice.cost, **({"ee_weight": pp.ee_weight} if choice.cost == "ra" else {})}
+                robot_term = {"ee_weight": pp.ee_weight, "yaw_weight": pp.yaw_weight, "gripper_weight": pp.gripper_weight}
+                inner: dict[str, Any] = {"kind": choice.cost, **(robot_term if choice.cost == "ra" else {})}
                 cost = inner if views == 1 else {"kind": "multiview", "inner": inner}
+                gripper = {"binary_gripper": pp.binary_gripper, "gripper_at_deadline": pp.gripper_at_deadline}
                 controller = _controller(config, target, choice, model, "pick_place", cost, pp.planner, cameras[:views], pp.action_low, pp.action_high,
-                                         pp.binary_gripper)
+                                         gripper)
                 name = f"control-{target}-{choice.world_model}-{choice.cost}-pick_place-{views}view"
                 stage = _run_control(runner, config, name, controller, "pick_place", PickPlaceTask().steps, pp.control_episodes, pp.gifs,
                                      f"{target} {choice.label} pick-and-place, {views} view(s)", model)

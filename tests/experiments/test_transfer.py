@@ -133,7 +133,9 @@ def test_pick_place_trains_5d_models_and_runs_one_and_two_views(tmp_path: Path) 
     two_views = json.loads((Path(stages["control-franka-ra-ra-pick_place-2view"]) / "stage.json").read_text())["settings"]
     assert len(two_views["controller"]["cameras"]) == 2 and two_views["steps"] == 15
     assert two_views["controller"]["action"]["binary_gripper"] is True
-    assert two_views["controller"]["cost"] == {"kind": "multiview", "inner": {"kind": "ra", "ee_weight": 0.05}}
+    assert two_views["controller"]["action"]["gripper_at_deadline"] is True
+    robot_term = {"ee_weight": 0.05, "yaw_weight": 0.05, "gripper_weight": 0.1}
+    assert two_views["controller"]["cost"] == {"kind": "multiview", "inner": {"kind": "ra", **robot_term}}
     episode = json.loads(next(Path(stages["control-franka-ra-ra-pick_place-1view"]).glob("episode-*.json")).read_text())
     assert episode["task"] == "pick_place" and len(episode["actions"][0]) == 5
 

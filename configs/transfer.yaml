@@ -39,4 +39,4 @@ pick_place:                     # Table 2's pick-and-place column and the append
     - {world_model: vf_state, cost: pixel}
     - {world_model: ra, cost: ra}
     - {world_model: simulator, cost: ra}   # ground-truth dynamics: what this planning budget reaches
-  planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5}
+  planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5, keep_best: true}

@@ -74,7 +74,9 @@ class TabletopGymEnv(gymnasium.Env[ObsDict, np.ndarray]):
     3-D, to the place goal, whichever goal is current). ``terminated``: the task's success.
     ``truncated``: after the task's step count, by the TimeLimit wrapper of the registered ids
     (constructing this class directly has no limit). ``info``: ``distance``, ``success``,
-    ``instance`` (the task instance's seed), ``goal_index``.
+    ``instance`` (the task instance's seed), ``goal_index``, ``actions_left`` (actions left for the
+    current goal, the next one included: pick-and-place goals are due every 5 actions; None for a
+    goal without a deadline, push).
 
     Args:
         robot: any installed robot kind (e.g. ``"franka"``, ``"so101"``).
@@ -233,6 +235,7 @@ class TabletopGymEnv(gymnasium.Env[ObsDict, np.ndarray]):
             "success": bool(self.task.success(o, instance)),  # type: ignore[arg-type]
             "instance": int(instance.seed),
             "goal_index": self._goal_index(),
+            "actions_left": self.task.actions_left(self._steps),
         }
 
 

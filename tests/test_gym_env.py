@@ -137,6 +137,7 @@ def test_truncated_at_the_task_s_step_count(envs, task: str) -> None:
         obs, reward, terminated, truncated, info = env.step(zero)
         assert (terminated, truncated) == (False, step == STEPS[task])
         assert reward == -info["distance"] and info["goal_index"] == unwrapped.task.goal_index(step)
+        assert info["actions_left"] == (None if task == "push" else 5 - step % 5 if step < 10 else max(1, 15 - step))
         goals = unwrapped.task.goals(unwrapped.sim, unwrapped.instance)
         np.testing.assert_array_equal(obs["goal_image"], goals[info["goal_index"]].images.numpy())
     assert info["goal_index"] == (0 if task == "push" else 2)

@@ -152,7 +152,9 @@ class Controller:
             # A last action that changes the gripper holds the hand still: the fingers close where
             # the hand arrived instead of sweeping the object away on the way.
             changes = actions[..., -1, 4] != current
-            actions[..., -1, :4] = torch.where(changes.unsqueeze(-1), torch.zeros_like(actions[..., -1, :4]), actions[..., -1, :4])
+            still = torch.zeros(4, dtype=actions.dtype, device=actions.device)
+            still = still.clamp(self.bounds.low[:4].to(still), self.bounds.high[:4].to(still))  # nearest to still
+            actions[..., -1, :4] = torch.where(changes.unsqueeze(-1), still, actions[..., -1, :4])
         return actions
 
     def act(self, observation: Observation, goal: Goal) -> torch.Tensor:

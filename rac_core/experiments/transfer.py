@@ -162,6 +162,12 @@ def _default_planner() -> dict[str, Any]:
     return {"kind": "cem", "samples": 100, "elites": 10, "iterations": 3, "horizon": 5}
 
 
+def _default_pick_place_planner() -> dict[str, Any]:
+    # The same budget; the elites' mean is a candidate too (iCEM's keep_best): a grasp needs the
+    # hand within 5 mm of the block, which the best of 100 samples misses on some instances.
+    return {**_default_planner(), "keep_best": True}
+
+
 class ControlSettings(_Settings):
     """Zero-shot control on the target robots.
 
@@ -243,7 +249,7 @@ class PickPlaceSettings(_Settings):
     ee_weight: float = Field(0.05, ge=0.0, allow_inf_nan=False)
     yaw_weight: float = Field(0.05, ge=0.0, allow_inf_nan=False)
     gripper_weight: float = Field(0.1, ge=0.0, allow_inf_nan=False)
-    planner: dict[str, Any] = Field(default_factory=_default_planner)
+    planner: dict[str, Any] = Field(default_factory=_default_pick_place_planner)
     action_low: tuple[Finite, Finite, Finite, Finite, Finite] = (-0.03, -0.03, -0.03, -0.4, 0.0)
     action_high: tuple[Finite, Finite, Finite, Finite, Finite] = (0.03, 0.03, 0.03, 0.4, 1.0)
     binary_gripper: bool = True

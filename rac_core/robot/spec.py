@@ -114,6 +114,9 @@ class RobotSpec:
             its torch masks are drawn from may be simplified away from MuJoCo's (see
             :class:`rac_core.robot.mask_renderer.TorchMaskRenderer`; 0 keeps them): larger is faster
             and rougher.
+        max_grip_force: newtons the gripper squeezes with at most, whatever a scene asks (None: no
+            limit of its own). For a gripper that holds only gently: the Z1's one jaw wedges the
+            block out of the hand above about 10 N.
     """
 
     name: str
@@ -133,6 +136,7 @@ class RobotSpec:
     ee_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     unfreeze_joints: tuple[str, ...] = ()
     mask_tolerance_px: float = 0.5
+    max_grip_force: float | None = None
     description: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -142,6 +146,8 @@ class RobotSpec:
             )
         if len(self.ee_offset) != 3 or not all(math.isfinite(v) for v in self.ee_offset):
             raise ValueError(f"robot {self.name!r}: ee_offset must be 3 finite numbers (metres), got {self.ee_offset}")
+        if self.max_grip_force is not None and not (math.isfinite(self.max_grip_force) and self.max_grip_force > 0):
+            raise ValueError(f"robot {self.name!r}: max_grip_force must be a positive number of newtons or None, got {self.max_grip_force}")
         if not (len(self.gripper_joints) == len(self.gripper_open) == len(self.gripper_closed)):
             raise ValueError(
                 f"robot {self.name!r}: gripper_joints, gripper_open and gripper_closed must have equal lengths"

@@ -26,7 +26,7 @@ from rac_core.robot.variants import RobotVariant  # noqa: E402
 from rac_core.sim.hand import refine_hand_collisions, set_grip  # noqa: E402
 from rac_core.validation import Finite, PositiveFinite  # noqa: E402
 
-__all__ = ["ObjectConfig", "PlatformConfig", "SceneConfig", "Scene", "build_scene", "ROBOT_GROUP", "FRONT_VIEW", "SIDE_VIEW"]
+__all__ = ["ObjectConfig", "PlatformConfig", "SceneConfig", "Scene", "build_scene", "grip_force", "ROBOT_GROUP", "FRONT_VIEW", "SIDE_VIEW"]
 
 ROBOT_GROUP = 2  # MuJoCo geom group of robot geoms: hidden when rendering object-only goal images
 TABLE_THICKNESS = 0.04
@@ -115,7 +115,7 @@ class SceneConfig(BaseModel):
         robot_friction: sliding friction coefficient of every robot geom (fingers included);
             finite, positive.
         grip_force: newtons the gripper squeezes with at most (see :mod:`rac_core.sim.hand`);
-            finite, positive.
+            finite, positive; a robot's own ``RobotSpec.max_grip_force`` caps it.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -154,6 +154,12 @@ class Scene:
     object_qpos: np.ndarray
     object_dof: np.ndarray
     config: SceneConfig
+
+
+def grip_force(robot: RobotSpec, config: SceneConfig) -> float:
+    """Newtons ``robot``'s gripper squeezes with in a scene of ``config``: the scene's force, capped by
+    the robot's own ``max_grip_force``."""
+    return config.grip_force if robot.max_grip_force is None else min(config.grip_force, robot.max_grip_force)
 
 
 def build_scene(robot: RobotSpec, config: SceneConfig | None = None, variant: RobotVariant | None = None) -> Scene:
@@ -227,5 +233,5 @@ def build_scene(robot: RobotSpec, config: SceneConfig | None = None, variant: Ro
     qpos = np.array([j.qposadr[0] for j in joints])
     dof = np.array([j.dofadr[0] for j in joints])
     ids = handles.bind(model)
-    set_grip(model, ids, robot, config.grip_force)
+    set_grip(model, ids, robot, grip_force(robot, config))
     return Scene(model, ids, handles, cameras, bodies, qpos, dof, config)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import numpy as np
@@ -75,6 +76,21 @@ def test_grip_force_is_limited() -> None:
     scene = build_scene(spec, SceneConfig(grip_force=12.0))
     ranges = scene.model.actuator_forcerange[scene.robot.gripper_actuators]
     np.testing.assert_allclose(ranges, [[-12.0, 12.0]] * len(ranges))
+
+
+def test_a_robot_s_max_grip_force_caps_the_scene_s() -> None:
+    spec, _ = registered_spec("z1")
+    assert spec.max_grip_force is not None
+
+    def limits(force: float) -> np.ndarray:
+        scene = build_scene(spec, SceneConfig(grip_force=force))
+        return np.abs(scene.model.actuator_forcerange[scene.robot.gripper_actuators])
+
+    at_cap = limits(spec.max_grip_force)
+    np.testing.assert_allclose(limits(3 * spec.max_grip_force), at_cap)  # asking for more gets the cap
+    assert np.all(limits(0.5 * spec.max_grip_force) < at_cap)  # asking for less gets less
+    with pytest.raises(ValueError, match="max_grip_force must be a positive number"):
+        dataclasses.replace(spec, max_grip_force=0.0)
 
 
 def random_states(robot: str, count: int, seed: int = 0) -> tuple[object, list[np.ndarray]]:

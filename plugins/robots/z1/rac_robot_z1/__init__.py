@@ -26,6 +26,7 @@ SPEC = RobotSpec(
     ee_down_rpy=(0.0, 1.5707963267948966, 0.0),  # the hand's x axis points down, jaws close along world x
     push_height=0.02,
     mask_tolerance_px=0.3,
+    max_grip_force=10.0,  # the one jaw wedges the block out of the hand at 20-30 N (scripted pick-and-place)
     description="Unitree Z1 6-DoF arm with a one-jaw gripper (example-robot-data z1.urdf, DAE visuals)",
 )
 

@@ -10,9 +10,9 @@ position. The controller gets three goals in turn, ``steps_per_goal`` actions ea
 Each goal has an object-only image (robot hidden, block at the goal pose; for the lift goal the
 block is drawn floating at the lift height), a goal end-effector pose and a goal gripper command,
 for costs with a robot term (the paper weighs an end-effector L2 term against the image term
-here; the gripper command is ours: the world term cannot see a block hidden in the hand). Every goal
-is due when the next takes over (:meth:`PickPlaceTask.actions_left`), so plans are scored there. The end-effector
-poses depend on where each robot holds the block (:func:`rac_core.sim.grasp.measure_grasp`); the
+here; the gripper command is ours: the world term cannot see a block hidden in the hand). Every
+goal is due when the next takes over (:meth:`PickPlaceTask.actions_left`), so plans are scored
+there. The end-effector poses depend on where each robot holds the block (:func:`rac_core.sim.grasp.measure_grasp`); the
 block's start and goals depend only on the seed, so every robot gets the same instances.
 Success: the block's centre ends within ``success_threshold`` of the place goal (3-D distance, so
 a block next to the platform is not a success).
@@ -68,10 +68,10 @@ class PickPlaceTaskConfig(BaseModel):
         ee_noise: ... with this much uniform noise per axis.
         steps_per_goal: actions per goal (the paper: 5).
         success_threshold: success when the block ends within this distance of the place goal.
-        grip_force: newtons the gripper squeezes with (the scene's ``grip_force``). A Panda
-            squeezes with up to 70 N; at the scenes' default 10 N a block held 5 mm off the pad
-            centre, or 5 mm high, spins out of the Panda's and the SO-101's fingers, at 30 N
-            neither does.
+        grip_force: newtons the gripper squeezes with (the scene's ``grip_force``; a robot's
+            ``RobotSpec.max_grip_force`` caps it). A Panda squeezes with up to 70 N; at the scenes'
+            default 10 N a block held 5 mm off the pad centre, or 5 mm high, spins out of the
+            Panda's and the SO-101's fingers, at 30 N neither does.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)

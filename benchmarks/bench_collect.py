@@ -30,9 +30,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from rac_core.build import registered_spec  # noqa: E402
 from rac_core.data import ShardWriter  # noqa: E402
+from rac_core.robot.arm import ArmRobot  # noqa: E402
 from rac_core.sim.collection import RandomEpisodes, RandomPolicyConfig  # noqa: E402
-from rac_core.robot.arm import registered_spec  # noqa: E402
 from rac_core.sim.scene import SceneConfig  # noqa: E402
 
 
@@ -93,7 +94,7 @@ def simulate_cost(maker: RandomEpisodes, candidates: int, horizon: int, runs: in
         gripper=torch.tensor(obs.gripper, dtype=torch.float64),
     )
     actions = torch.from_numpy(np.random.default_rng(0).normal(0.0, 0.02, size=(candidates, horizon, 2)))
-    joints = env.arm.rollout(state, actions, env.cameras).joint_positions.numpy()
+    joints = ArmRobot(env.spec).rollout(state, actions, env.cameras).joint_positions.numpy()
     gripper = np.full((candidates, horizon), obs.gripper)
     start = env.get_state()
     out = {}

@@ -35,9 +35,9 @@ import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 import torch  # noqa: E402
 
+from rac_core.build import registered_spec  # noqa: E402
 from rac_core.robot.ik import solve_ik  # noqa: E402
 from rac_core.robot.kinematics import Kinematics, rpy_matrix  # noqa: E402
-from rac_core.robot.arm import registered_spec  # noqa: E402
 from rac_core.robot.spec import RobotSpec  # noqa: E402
 from rac_core.robot.urdf import load_urdf  # noqa: E402
 

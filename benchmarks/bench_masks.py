@@ -44,8 +44,9 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from rac_core.build import registered_spec
 from rac_core.camera import Camera  # noqa: E402
-from rac_core.robot.arm import ArmRobot, registered_spec  # noqa: E402
+from rac_core.robot.arm import ArmRobot  # noqa: E402
 from rac_core.robot.masks import MujocoMaskRenderer  # noqa: E402
 from rac_core.robot.mujoco_model import robot_scene  # noqa: E402
 from rac_core.testing.robots import contract_views, data_masks, mask_iou, random_joints  # noqa: E402

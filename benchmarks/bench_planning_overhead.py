@@ -45,10 +45,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import torch  # noqa: E402
 import yaml  # noqa: E402
+from _sections import emit, header  # noqa: E402
 
 import rac_core  # noqa: E402
-from _sections import emit, header  # noqa: E402
-from rac_core.control.episodes import environment_for, make_task, sample_instance  # noqa: E402
+from rac_core.build import build_task  # noqa: E402
+from rac_core.control.episodes import environment_for  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "configs" / "push_franka.yaml"
@@ -110,9 +111,9 @@ def instrument(controller: rac_core.Controller, watch: Stopwatch) -> None:
 def breakdown(config: dict[str, Any], repeats: int) -> tuple[dict[str, float], float, int]:
     """Median seconds per part and of the whole step, and candidates scored per step."""
     controller = rac_core.build(config)
-    task = make_task("push")
+    task = build_task("push")
     env = environment_for(controller, task)
-    instance = sample_instance(task, 0, controller.robot.spec)
+    instance = task.instance(0, controller.robot.spec)
     observation = task.reset(env, instance).to_observation()
     goal = task.goals(env, instance)[0]
     watch = Stopwatch()

@@ -31,9 +31,10 @@ import h5py
 import numpy as np
 import torch
 
+from rac_core.build import registered_spec
 from rac_core.camera import Camera
 from rac_core.eval.metrics import psnr
-from rac_core.robot.arm import ArmRobot, registered_spec
+from rac_core.robot.arm import ArmRobot
 from rac_core.testing.robots import mask_iou
 from rac_core.world_models.learned import LearnedWorldModel
 

@@ -1,23 +1,33 @@
-"""``build(config) -> Controller``: validate, then build each component through its registered factory."""
+"""``build(config) -> Controller``: validate, then build each component through its registered factory;
+``build_task(name)`` and ``registered_spec(name)`` for the tasks and robot specs plugins register."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import torch
+from pydantic import ValidationError
 
 from rac_core.config import ConfigSource, ControllerConfig, load_config
 from rac_core.control import Controller
+from rac_core.plugins import get_registry
 from rac_core.protocols import ActionBounds, Cost, Planner, RobotModel, WorldModel
 from rac_core.registry import BuildContext, Component, ComponentConfig, Registry
+from rac_core.robot.arm import ArmRobot
+from rac_core.robot.spec import RobotSpec
+from rac_core.robot.variants import RobotVariant
+from rac_core.sim.tasks.base import Task
+from rac_core.validation import ConfigError, validation_problems
 
-__all__ = ["build", "build_component", "BuildError"]
+__all__ = ["build", "build_component", "build_task", "registered_spec", "BuildError"]
 
 _PROTOCOLS: dict[Component, type] = {
     "robot": RobotModel,
     "world_model": WorldModel,
     "cost": Cost,
     "planner": Planner,
+    "task": Task,
 }
 
 
@@ -49,10 +59,7 @@ def build(config: ConfigSource, *, registry: Registry | None = None) -> Controll
         ConfigError: the config is invalid (every problem listed with its field path).
         BuildError: a factory failed, naming the component, kind and plugin.
     """
-    if registry is None:
-        from rac_core.plugins import get_registry
-
-        registry = get_registry()
+    registry = get_registry() if registry is None else registry
     cfg: ControllerConfig = load_config(config, registry)
     context = BuildContext(
         device=torch.device(cfg.device),
@@ -82,3 +89,40 @@ def build(config: ConfigSource, *, registry: Registry | None = None) -> Controll
         )
     return Controller(context.robot, world_model, cost, planner, context.cameras, bounds, config=cfg,
                       binary_gripper=cfg.action.binary_gripper, gripper_at_deadline=cfg.action.gripper_at_deadline)
+
+
+def registered_spec(name: str, variant: dict | None = None, registry: Registry | None = None) -> tuple[RobotSpec, RobotVariant | None]:
+    """The spec (and variant) of robot kind ``name``, as its plugin registered it.
+
+    Args:
+        name: robot kind, e.g. ``"so101"``.
+        variant: optional variant fields (see :class:`~rac_core.robot.arm.VariantConfig`).
+
+    Raises:
+        UnknownKindError: no such robot (the message lists the installed ones).
+        ValueError: the robot is not a spec-based arm (so it cannot be simulated).
+    """
+    registry = get_registry() if registry is None else registry
+    config = registry.get("robot", name).config_model.model_validate({"kind": name, **({"variant": variant} if variant else {})})
+    robot = build_component("robot", config, BuildContext(registry=registry), registry)
+    if not isinstance(robot, ArmRobot):
+        raise ValueError(f"robot {name!r} ({type(robot).__name__}) has no RobotSpec, so it cannot be simulated")
+    return robot.spec, robot.variant
+
+
+def build_task(task: str | Mapping[str, Any], registry: Registry | None = None) -> Task:
+    """The task kind ``task`` names (its defaults), or a mapping of its config fields with ``kind``.
+
+    Raises:
+        UnknownKindError: no such task (the message lists the installed ones).
+        ConfigError: a field of the task's config is invalid (named with its path).
+        BuildError: the task's factory failed.
+    """
+    registry = get_registry() if registry is None else registry
+    fields = {"kind": task} if isinstance(task, str) else dict(task)
+    registration = registry.get("task", str(fields.get("kind")))
+    try:
+        config = registration.config_model.model_validate(fields)
+    except ValidationError as exc:
+        raise ConfigError(validation_problems(exc, prefix="task"), source="task") from None
+    return build_component("task", config, BuildContext(registry=registry), registry)

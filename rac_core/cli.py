@@ -38,7 +38,7 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
     from rac_core.hardware.safety import EmergencyStopped
     from rac_core.protocols import ContractError
     from rac_core.registry import UnknownKindError
-    from rac_core.training.checkpoints import CheckpointError
+    from rac_core.world_models.checkpoints import CheckpointError
 
     return (
         ValueError,  # ConfigError, pydantic's ValidationError, UnicodeDecodeError, CalibrationError, ...
@@ -265,8 +265,8 @@ def collect_command(
 ) -> None:
     """Collect random-policy episodes in the MuJoCo tabletop (resumable)."""
     _use_threads()
+    from rac_core.build import registered_spec
     from rac_core.data import collect
-    from rac_core.robot.arm import registered_spec
     from rac_core.sim.collection import RandomEpisodes, RandomPolicyConfig
     from rac_core.sim.scene import SceneConfig
     from rac_core.validation import load_model_file
@@ -422,7 +422,7 @@ def evaluate_world_pixels_command(
 @app.command("control")
 def control_command(
     config: Path = typer.Option(..., "--config", "-c", help="Controller YAML (robot, world model, cost, planner, cameras)."),
-    task: str = typer.Option("push", help="Task: push or pick_place."),
+    task: str = typer.Option("push", help="Task kind: push, pick_place or a plugin's (see `rac plugins`)."),
     episodes: int = typer.Option(10, min=1, help="Number of episodes (instances seed, seed + 1, ...)."),
     seed: int = typer.Option(0, help="Seed of the first task instance."),
     out: Path = typer.Option(Path("runs/control"), "--out", "-o", help="Folder for episode JSON, GIFs and summary.json."),
@@ -430,11 +430,11 @@ def control_command(
 ) -> None:
     """Run closed-loop visual MPC episodes in the MuJoCo tabletop (resumes finished episodes)."""
     _use_threads()
-    import rac_core
-    from rac_core.control.episodes import environment_for, make_task, run_episodes, summarise
+    from rac_core.build import build, build_task
+    from rac_core.control.episodes import environment_for, run_episodes, summarise
 
-    controller = rac_core.build(config)
-    chosen = make_task(task)
+    chosen = build_task(task)  # an unknown task fails before the controller is built
+    controller = build(config)
     env = environment_for(controller, chosen)
     try:
         results = run_episodes(controller, env, chosen, episodes, seed=seed, out=out, gifs=gifs, label=task)
@@ -598,7 +598,7 @@ def robot_show_command(
 ) -> None:
     """Render a robot at home: torch mask over MuJoCo's image and segmentation outline; the IoU per view."""
     _use_threads()
-    from rac_core.robot.show import show_robot
+    from rac_core.eval.robot_show import show_robot
     from rac_core.sim.scene import SceneConfig
     from rac_core.validation import load_model_file
     from rac_core.yaml_files import read_yaml_mapping

@@ -34,7 +34,7 @@ from pydantic import (
 )
 
 from rac_core.camera import Camera
-from rac_core.registry import COMPONENTS, ComponentConfig, Registry
+from rac_core.registry import CONTROLLER_COMPONENTS, ComponentConfig, Registry
 from rac_core.validation import QUOTE_CHARS, ConfigError, Device, Finite, Seed, quote, unique_names, validation_problems
 from rac_core.yaml_files import YAMLFileError, read_yaml_mapping
 
@@ -251,15 +251,15 @@ def load_config(source: ConfigSource, registry: Registry | None = None) -> Contr
     data, origin = _read(source)
     problems: list[tuple[str, str]] = []
     sections: dict[str, Any] = {}
-    for component in COMPONENTS:
+    for component in CONTROLLER_COMPONENTS:
         section, found = validate_component(component, data.get(component), registry)
         problems.extend(found)
         if section is not None:
             sections[component] = section
-    rest = {k: v for k, v in data.items() if k not in COMPONENTS}
+    rest = {k: v for k, v in data.items() if k not in CONTROLLER_COMPONENTS}
     try:
         # Placeholders stand in for the component sections so the rest is validated in the same pass.
-        placeholders = {c: ComponentConfig(kind="?") for c in COMPONENTS}
+        placeholders = {c: ComponentConfig(kind="?") for c in CONTROLLER_COMPONENTS}
         top = ControllerConfig.model_validate({**placeholders, **rest})
     except ValidationError as exc:
         problems.extend(validation_problems(exc))
@@ -276,7 +276,7 @@ def config_schema(registry: Registry | None = None) -> dict[str, Any]:
 
         registry = get_registry()
     fields: dict[str, Any] = {}
-    for component in COMPONENTS:
+    for component in CONTROLLER_COMPONENTS:
         variants = [
             create_model(
                 f"{component}__{r.name}",
@@ -293,6 +293,6 @@ def config_schema(registry: Registry | None = None) -> dict[str, Any]:
             fields[component] = (variants[0], ...)
         else:
             fields[component] = (Annotated[Union[tuple(variants)], Field(discriminator="kind")], ...)
-    others = {n: (f.annotation, f) for n, f in ControllerConfig.model_fields.items() if n not in COMPONENTS}
+    others = {n: (f.annotation, f) for n, f in ControllerConfig.model_fields.items() if n not in CONTROLLER_COMPONENTS}
     model = create_model("ControllerConfig", __doc__=ControllerConfig.__doc__, **fields, **others)  # type: ignore[call-overload]
     return model.model_json_schema()

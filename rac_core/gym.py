@@ -27,22 +27,19 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from rac_core.build import build_task, registered_spec
 from rac_core.config import CameraConfig
-from rac_core.control.episodes import sample_instance
 from rac_core.experiments.transfer import ControlSettings, PickPlaceSettings
-from rac_core.robot.arm import registered_spec
 from rac_core.sim.env import EnvObservation, TabletopEnv
 from rac_core.sim.scene import SceneConfig
-from rac_core.sim.tasks import PickPlaceInstance, PickPlaceTask, PushInstance, PushTask
+from rac_core.sim.tasks import Task
 
 __all__ = ["ENV_IDS", "TabletopGymEnv", "register_envs"]
 
-TaskName = Literal["push", "pick_place"]
 ObsDict = dict[str, np.ndarray]
 
-ENV_IDS: dict[TaskName, str] = {"push": "rac/Push-v0", "pick_place": "rac/PickPlace-v0"}
-_TASKS = {"push": PushTask, "pick_place": PickPlaceTask}
-# rac's own action bounds (the transfer experiment's defaults), so policies act like its planners.
+ENV_IDS: dict[str, str] = {"push": "rac/Push-v0", "pick_place": "rac/PickPlace-v0"}
+# rac's own action bounds per task kind (the transfer experiment's defaults), so policies act like its planners.
 _ACTION_BOUNDS = {
     "push": (ControlSettings().action_low, ControlSettings().action_high),
     "pick_place": (PickPlaceSettings().action_low, PickPlaceSettings().action_high),
@@ -80,7 +77,7 @@ class TabletopGymEnv(gymnasium.Env[ObsDict, np.ndarray]):
 
     Args:
         robot: any installed robot kind (e.g. ``"franka"``, ``"so101"``).
-        task: ``"push"`` or ``"pick_place"`` (set by the registered id).
+        task: a task kind with action bounds here: ``"push"`` or ``"pick_place"`` (set by the registered id).
         render_mode: None or ``"rgb_array"`` (:meth:`render` gives the main view, [H, W, 3] uint8).
         width, height: image size of every view, pixels; default each camera's own (64 x 48).
         cameras: the views (default the scene's: the front view); e.g. ``[FRONT_VIEW, SIDE_VIEW]``
@@ -90,11 +87,12 @@ class TabletopGymEnv(gymnasium.Env[ObsDict, np.ndarray]):
     Raises:
         UnknownKindError: no installed robot ``robot`` (the message lists the installed ones).
         GripperError: pick-and-place with a robot that cannot grasp.
-        ValueError: an unknown ``task`` or ``render_mode``, or a bad image size (named).
+        UnknownKindError: no installed task ``task``.
+        ValueError: a task without action bounds here, an unknown ``render_mode``, or a bad image size (named).
 
     Attributes:
         sim: the wrapped :class:`rac_core.sim.env.TabletopEnv`.
-        task: the rac task (:class:`PushTask` or :class:`PickPlaceTask`).
+        task: the rac task (:class:`rac_core.sim.tasks.Task`).
         instance: the current episode's task instance (None before the first reset).
         last_observation: the rac :class:`EnvObservation` of the latest reset or step, object poses
             included (for evaluation and scripted references such as :class:`rac_core.sim.scripted.ScriptedPush`).
@@ -105,25 +103,25 @@ class TabletopGymEnv(gymnasium.Env[ObsDict, np.ndarray]):
     def __init__(
         self,
         robot: str = "franka",
-        task: TaskName = "push",
+        task: str = "push",
         render_mode: Literal["rgb_array"] | None = None,
         width: int | None = None,
         height: int | None = None,
         cameras: Sequence[CameraConfig] | None = None,
         variant: dict[str, Any] | None = None,
     ) -> None:
-        if task not in _TASKS:
-            raise ValueError(f"task must be one of {sorted(_TASKS)}, got {task!r}")
+        if task not in _ACTION_BOUNDS:
+            raise ValueError(f"task must be one of {sorted(_ACTION_BOUNDS)} (the tasks with a Gymnasium action space), got {task!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
-        self.task_name: TaskName = task
+        self.task_name = task
         views = [_sized(c, width, height) for c in (cameras if cameras is not None else SceneConfig().cameras)]
         spec, robot_variant = registered_spec(robot, variant)
-        self.task: PushTask | PickPlaceTask = _TASKS[task]()
+        self.task: Task = build_task(task)
         self.task.check_robot(spec)  # before any MuJoCo work: refuse a robot the task cannot use
         self.sim = TabletopEnv(spec, self.task.scene(SceneConfig(cameras=views)), robot_variant)
-        self.instance: PushInstance | PickPlaceInstance | None = None
+        self.instance: object | None = None
         self.last_observation: EnvObservation | None = None
         self._goal_images: np.ndarray | None = None  # [G, V, H, W, 3]
         self._steps = 0
@@ -149,7 +147,7 @@ class TabletopGymEnv(gymnasium.Env[ObsDict, np.ndarray]):
         Args:
             seed: seeds :attr:`np_random` (Gymnasium semantics); the instance's seed is drawn from it.
             options: ``{"instance": k}`` runs rac's task instance ``k`` exactly (the one rac's own
-                episodes with seed ``k`` use, :func:`rac_core.control.episodes.sample_instance`)
+                episodes with seed ``k`` use, :meth:`rac_core.sim.tasks.Task.instance`)
                 without drawing from :attr:`np_random`.
 
         Raises:
@@ -167,9 +165,9 @@ class TabletopGymEnv(gymnasium.Env[ObsDict, np.ndarray]):
             instance_seed = int(k)
         else:
             instance_seed = int(self.np_random.integers(0, _MAX_INSTANCE, endpoint=True))
-        self.instance = sample_instance(self.task, instance_seed, self.sim.spec)  # type: ignore[assignment]
-        self.last_observation = self.task.reset(self.sim, self.instance)  # type: ignore[arg-type]
-        goals = self.task.goals(self.sim, self.instance)  # type: ignore[arg-type]
+        self.instance = self.task.instance(instance_seed, self.sim.spec)
+        self.last_observation = self.task.reset(self.sim, self.instance)
+        goals = self.task.goals(self.sim, self.instance)
         self._goal_images = np.stack([g.images.numpy() for g in goals])
         self._steps = 0
         return self._obs(), self._info()
@@ -231,8 +229,8 @@ class TabletopGymEnv(gymnasium.Env[ObsDict, np.ndarray]):
         o, instance = self.last_observation, self.instance
         assert o is not None and instance is not None
         return {
-            "distance": float(self.task.distance(o, instance)),  # type: ignore[arg-type]
-            "success": bool(self.task.success(o, instance)),  # type: ignore[arg-type]
+            "distance": float(self.task.distance(o, instance)),
+            "success": bool(self.task.success(o, instance)),
             "instance": int(instance.seed),
             "goal_index": self._goal_index(),
             "actions_left": self.task.actions_left(self._steps),
@@ -255,7 +253,7 @@ def register_envs() -> None:
             gymnasium.register(
                 id=env_id,
                 entry_point=f"{__name__}:TabletopGymEnv",
-                max_episode_steps=_TASKS[task]().steps,
+                max_episode_steps=build_task(task).steps,
                 kwargs={"task": task},
             )
 

@@ -1,4 +1,4 @@
-"""Hook specifications: how a plugin adds robots, world models, costs and planners to rac.
+"""Hook specifications: how a plugin adds robots, world models, costs, planners and tasks to rac.
 
 A plugin is a module (or object) with functions decorated by :data:`hookimpl`, exposed through an
 entry point in the ``rac`` group::
@@ -56,4 +56,12 @@ def rac_register_planners(register: Register) -> None:
     """Register planner kinds (:class:`rac_core.Planner` factories).
 
     :param register: call ``register(name, config_model, factory, description=...)`` once per kind.
+    """
+
+
+@hookspec
+def rac_register_tasks(register: Register) -> None:
+    """Register task kinds (:class:`rac_core.sim.tasks.Task` factories: the episodes ``rac control`` runs).
+
+    :param register: call ``register(name, config_model, factory, description=...)`` once per task.
     """

@@ -1,9 +1,14 @@
 """Plugin manager: loads entry points once, isolates broken plugins, fills the registry.
 
 Environment variables:
-    RAC_DISABLE_PLUGINS: comma-separated plugin names never to load (``builtins`` included).
+    RAC_DISABLE_PLUGINS: comma-separated plugin names never to load: entry points, built-ins
+        (``builtins.simulator``, ...) or ``builtins`` for every built-in.
     RAC_PLUGINS: comma-separated plugin names to load exclusively (debugging); built-ins still load
         unless disabled.
+
+Built-in plugins (:data:`BUILTIN_PLUGINS`) are modules of rac-core that implement the same hooks as
+any plugin. The host loads them by module name, as it loads entry points, so it imports none of
+them itself and a built-in that fails to import is reported and skipped like any other plugin.
     A name in either that no installed plugin has is reported with a :class:`PluginSelectionWarning`
     (and kept in :attr:`PluginHost.notices`).
 
@@ -20,6 +25,7 @@ plugins show ``conflicted`` in ``rac plugins``, and their other kinds stay usabl
 from __future__ import annotations
 
 import difflib
+import importlib
 import os
 import signal
 import threading
@@ -28,13 +34,24 @@ import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import partial
 from importlib import metadata
 from typing import Any, Callable, Literal
 
 import pluggy
 
-from rac_core import builtins, hookspecs
-from rac_core.registry import BuildContext, Component, ComponentConfig, KindConflict, Registration, Registry, RegistryError
+from rac_core import hookspecs
+from rac_core.registry import (
+    BUILTINS,
+    BuildContext,
+    Component,
+    ComponentConfig,
+    KindConflict,
+    Registration,
+    Registry,
+    RegistryError,
+    is_builtin,
+)
 
 __all__ = [
     "ENTRY_POINT_GROUP",
@@ -47,13 +64,20 @@ __all__ = [
 ]
 
 ENTRY_POINT_GROUP = "rac"
-BUILTINS = "builtins"
+# plugin name -> module: rac-core's own kinds, loaded before the entry points.
+BUILTIN_PLUGINS: dict[str, str] = {
+    f"{BUILTINS}.static": "rac_core.world_models.static",
+    f"{BUILTINS}.simulator": "rac_core.world_models.simulator",
+    f"{BUILTINS}.learned": "rac_core.world_models.learned",
+    f"{BUILTINS}.tasks": "rac_core.sim.tasks",
+}
 
 _HOOKS: dict[Component, str] = {
     "robot": "rac_register_robots",
     "world_model": "rac_register_world_models",
     "cost": "rac_register_costs",
     "planner": "rac_register_planners",
+    "task": "rac_register_tasks",
 }
 
 Status = Literal["loaded", "failed", "disabled", "conflicted"]
@@ -68,7 +92,7 @@ class PluginInfo:
     """What ``rac plugins`` reports about one plugin.
 
     Attributes:
-        name: entry point name (or ``builtins``).
+        name: entry point name (or ``builtins.<name>``, see :data:`BUILTIN_PLUGINS`).
         distribution: the pip distribution that provides it.
         version: that distribution's version.
         status: ``loaded``; ``failed`` (import or registration raised: nothing of it is used);
@@ -150,8 +174,10 @@ class PluginHost:
 
     def _load_all(self, sigint: "_Sigint") -> None:
         entry_points = _entry_points()
-        self._check_selection({BUILTINS} | {ep.name for ep in entry_points})
-        self._add(BUILTINS, "rac-core", _version_of("rac-core"), lambda: builtins, sigint)
+        self._check_selection({BUILTINS, *BUILTIN_PLUGINS} | {ep.name for ep in entry_points})
+        version = _version_of("rac-core")
+        for name, module in BUILTIN_PLUGINS.items():
+            self._add(name, "rac-core", version, partial(importlib.import_module, module), sigint)
         for ep in entry_points:
             dist = ep.dist.name if ep.dist else "?"
             version = ep.dist.version if ep.dist else "?"
@@ -171,9 +197,9 @@ class PluginHost:
             warnings.warn(message, PluginSelectionWarning, stacklevel=4)
 
     def _selected(self, name: str) -> bool:
-        if name in self.disabled:
+        if name in self.disabled or (is_builtin(name) and BUILTINS in self.disabled):
             return False
-        return name == BUILTINS or self.only is None or name in self.only
+        return is_builtin(name) or self.only is None or name in self.only
 
     def _add(self, name: str, dist: str, version: str, load: Callable[[], Any], sigint: "_Sigint") -> None:
         info = PluginInfo(name=name, distribution=dist, version=version)

@@ -1,7 +1,7 @@
 """Component kinds: name -> (pydantic config model, factory), filled by plugins through ``register``.
 
-Every component slot of a controller (robot, world model, cost, planner) has its own namespace of
-kinds. A plugin registers a kind by calling the ``register`` callback its hook receives; it never
+Every component slot of a controller (robot, world model, cost, planner) and the tasks it runs
+have their own namespace of kinds. A plugin registers a kind by calling the ``register`` callback its hook receives; it never
 touches the registry itself.
 """
 
@@ -18,6 +18,7 @@ from rac_core.camera import Camera
 __all__ = [
     "Component",
     "COMPONENTS",
+    "CONTROLLER_COMPONENTS",
     "ComponentConfig",
     "BuildContext",
     "Factory",
@@ -30,8 +31,10 @@ __all__ = [
     "UnknownKindError",
 ]
 
-Component = Literal["robot", "world_model", "cost", "planner"]
-COMPONENTS: tuple[Component, ...] = ("robot", "world_model", "cost", "planner")
+Component = Literal["robot", "world_model", "cost", "planner", "task"]
+COMPONENTS: tuple[Component, ...] = ("robot", "world_model", "cost", "planner", "task")
+# The sections of a controller config; tasks are what a controller runs, not a part of it.
+CONTROLLER_COMPONENTS: tuple[Component, ...] = ("robot", "world_model", "cost", "planner")
 
 T = TypeVar("T")
 ConfigT = TypeVar("ConfigT", bound="ComponentConfig", contravariant=True)
@@ -94,7 +97,7 @@ class Registration(Generic[T]):
     """One registered kind.
 
     Attributes:
-        component: the slot it fills (``"robot"``, ``"world_model"``, ``"cost"``, ``"planner"``).
+        component: the slot it fills (``"robot"``, ``"world_model"``, ``"cost"``, ``"planner"``) or ``"task"``.
         name: the kind name used in configs.
         config_model: pydantic model validating its config section.
         factory: ``factory(config, context) -> component``.
@@ -118,7 +121,12 @@ class Registration(Generic[T]):
         return f"plugin {self.plugin!r}{dist}"
 
 
-_BUILTINS = "builtins"  # plugin name of rac-core's own kinds (rac_core.plugins.BUILTINS)
+BUILTINS = "builtins"  # rac-core's own plugins are named ``builtins.<name>``; this name selects them all
+
+
+def is_builtin(plugin: str) -> bool:
+    """Whether ``plugin`` ships with rac-core (see :data:`rac_core.plugins.BUILTIN_PLUGINS`)."""
+    return plugin == BUILTINS or plugin.startswith(BUILTINS + ".")
 
 
 class RegistryError(ValueError):
@@ -170,7 +178,7 @@ class KindConflict:
     def resolution(self) -> str:
         """How to keep exactly one of the registrations."""
         # Built-ins ship with rac-core: uninstalling that is no remedy, so point at the other side.
-        others = [r for r in self.registrations if r.plugin != _BUILTINS] or list(self.registrations)
+        others = [r for r in self.registrations if not is_builtin(r.plugin)] or list(self.registrations)
         uninstall = " or ".join(f"`pip uninstall {d}`" for d in sorted({r.distribution for r in others if r.distribution}))
         disable = " or ".join(f"RAC_DISABLE_PLUGINS={p}" for p in sorted({r.plugin for r in others}))
         steps = f"uninstall one ({uninstall}) or disable one ({disable})" if uninstall else f"disable one ({disable})"

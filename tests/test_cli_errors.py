@@ -52,7 +52,7 @@ def test_a_missing_checkpoint_is_one_line(tmp_path: Path) -> None:
 
 
 def test_debug_flag_and_env_var_keep_the_traceback(tmp_path: Path) -> None:
-    from rac_core.training.checkpoints import CheckpointError
+    from rac_core.world_models.checkpoints import CheckpointError
 
     for args, env in ((["--debug"], {}), ([], {"RAC_DEBUG": "1"})):
         result = invoke(*args, "finetune", str(tmp_path / "nope.pt"), "--data", str(tmp_path), "--out", str(tmp_path / "r"), env=env)

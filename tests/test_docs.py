@@ -23,7 +23,7 @@ HOOKS = [fn for name, fn in vars(hookspecs).items() if name.startswith("rac_") a
 
 
 def test_there_are_hooks() -> None:
-    assert len(HOOKS) == 4
+    assert len(HOOKS) == 5
 
 
 @pytest.mark.parametrize("hook", HOOKS, ids=lambda fn: fn.__name__)

@@ -15,10 +15,9 @@ from gymnasium.utils.env_checker import check_env, data_equivalence
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from rac_core.control.episodes import sample_instance  # noqa: E402
+from rac_core.build import registered_spec  # noqa: E402
 from rac_core.gym import ENV_IDS, TabletopGymEnv, register_envs  # noqa: E402
 from rac_core.registry import UnknownKindError  # noqa: E402
-from rac_core.robot.arm import registered_spec  # noqa: E402
 from rac_core.sim.env import TabletopEnv  # noqa: E402
 from rac_core.sim.grasp import GripperError  # noqa: E402
 from rac_core.sim.scene import FRONT_VIEW, SIDE_VIEW  # noqa: E402
@@ -112,7 +111,7 @@ def test_instance_option_is_rac_s_instance(envs) -> None:
     task = PushTask()
     sim = TabletopEnv(spec, task.scene(), variant)
     try:
-        instance = sample_instance(task, 7, spec)
+        instance = task.instance(7, spec)
         ref = task.reset(sim, instance)
         goal = task.goal(sim, instance).images.numpy()
     finally:

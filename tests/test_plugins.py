@@ -182,16 +182,17 @@ def test_broken_plugins_are_reported_and_skipped(tmp_path: Path, site) -> None:
     assert by_name["rt_hook"].status == "failed" and "registration blew up" in by_name["rt_hook"].error
     assert "half_registered" not in host.registry.names("cost"), "a failed plugin's kinds must be withdrawn"
     # A kind registered twice is used from neither side, built-ins included; the rest of both stays usable.
-    assert by_name["rt_dup"].status == "conflicted" and by_name["builtins"].status == "conflicted"
-    assert by_name["rt_dup"].conflicts == [("world_model", "static")] == by_name["builtins"].conflicts
+    assert by_name["rt_dup"].status == "conflicted" and by_name["builtins.static"].status == "conflicted"
+    assert by_name["rt_dup"].conflicts == [("world_model", "static")] == by_name["builtins.static"].conflicts
+    assert by_name["builtins.simulator"].status == "loaded", "only the built-in that clashes is affected"
     assert "static" not in host.registry.names("world_model") and "simulator" in host.registry.names("world_model")
     clash = (
-        r"world model kind 'static' is registered by plugin 'builtins' \(distribution rac-core\) "
+        r"world model kind 'static' is registered by plugin 'builtins.static' \(distribution rac-core\) "
         r"and plugin 'rt_dup' \(distribution rac-test-plugins\)"
     )
     with pytest.raises(KindConflictError, match=clash):
         host.registry.get("world_model", "static")
-    assert "rac-test-plugins" in by_name["builtins"].error and "rac-core" in by_name["rt_dup"].error
+    assert "rac-test-plugins" in by_name["builtins.static"].error and "rac-core" in by_name["rt_dup"].error
     assert by_name["rt_good"].status == "loaded" and "zero" in host.registry.names("cost")
 
     listing = rac("plugins", env=env)
@@ -211,10 +212,14 @@ def test_disable_and_only_select_plugins(tmp_path: Path, installed) -> None:
     only = PluginHost(only={"rt_good"}).load()
     assert only.registry.names("cost") == ["zero"]
     assert "static" in only.registry.names("world_model"), "built-ins load unless disabled explicitly"
-    assert all(p.status == "disabled" for p in only.plugins if p.name not in ("rt_good", "builtins"))
+    assert all(p.status == "disabled" for p in only.plugins if p.name != "rt_good" and not p.name.startswith("builtins."))
 
     out = rac("plugins", env={"RAC_DISABLE_PLUGINS": "rt_good,builtins"}).stdout
-    assert "zero" not in out and "static" not in out and "disabled" in out
+    assert "zero" not in out and "nothing but the robot moves" not in out and "disabled" in out  # the static kind's description
+
+    one_builtin = PluginHost(disabled={"builtins.simulator"}).load()
+    assert "simulator" not in one_builtin.registry.names("world_model") and "static" in one_builtin.registry.names("world_model")
+    assert {p.name: p.status for p in one_builtin.plugins}["builtins.simulator"] == "disabled"
 
 
 def test_loading_is_lazy_and_idempotent() -> None:
@@ -224,7 +229,7 @@ def test_loading_is_lazy_and_idempotent() -> None:
     assert get_host() is host
     host.load()
     assert len(host.registry) == count
-    assert [p.name for p in host.plugins].count("builtins") == 1
+    assert [p.name for p in host.plugins].count("builtins.learned") == 1
 
 
 EXITS_ON_IMPORT = """
@@ -357,7 +362,7 @@ def test_a_duplicate_kind_is_an_error_naming_both_distributions(tmp_path: Path, 
 
 
 def test_misspelled_plugin_names_in_the_selection_warn(monkeypatch: pytest.MonkeyPatch) -> None:
-    typo = r"only names a plugin that is not installed: 'frankaa' \(did you mean 'franka'\?\); installed plugins: builtins, .*franka"
+    typo = r"only names a plugin that is not installed: 'frankaa' \(did you mean 'franka'\?\); installed plugins: builtins, builtins.learned, .*franka"
     with pytest.warns(PluginSelectionWarning, match=typo):
         host = PluginHost(only={"frankaa", "so101"}).load()
     assert host.notices and "frankaa" in host.notices[0]
@@ -373,3 +378,51 @@ def test_misspelled_plugin_names_in_the_selection_warn(monkeypatch: pytest.Monke
     assert listing.returncode == 0, listing.stderr
     warning = "warning: RAC_PLUGINS names a plugin that is not installed: 'frnaka' (did you mean 'franka'?)"
     assert warning in listing.stderr
+
+
+SHORT_PUSH = """
+import rac_core
+from rac_core.sim.tasks import PushTask, PushTaskConfig
+
+class ShortPushConfig(PushTaskConfig):
+    kind: str = "push_short"
+    steps: int = 2
+
+class ShortPush(PushTask):
+    name = "push_short"
+
+@rac_core.hookimpl
+def rac_register_tasks(register):
+    register("push_short", ShortPushConfig, lambda config, context: ShortPush(config), description="a two-action push")
+"""
+
+
+def test_a_task_plugin_runs_in_rac_control(tmp_path: Path, site) -> None:
+    """A new task is a plugin: listed by `rac plugins`, run by `rac control --task`, named in its episodes."""
+    import json
+
+    import yaml
+
+    env = site(make_dist(tmp_path / "dist", "rac-test-task", {"rt_task": SHORT_PUSH}, {"rt_task": "rt_task"}))
+    listing = rac("plugins", env=env)
+    assert listing.returncode == 0 and "push_short" in listing.stdout and "a two-action push" in listing.stdout
+    config = yaml.safe_load((REPO / "configs" / "push_franka.yaml").read_text())
+    config["planner"] = {"kind": "cem", "samples": 4, "elites": 2, "iterations": 1, "horizon": 2}
+    (tmp_path / "tiny.yaml").write_text(yaml.safe_dump(config))
+    out = tmp_path / "episodes"
+    run = rac("control", "--config", str(tmp_path / "tiny.yaml"), "--task", "push_short", "--episodes", "1", "--no-gifs", "--out", str(out), env=env)
+    assert run.returncode == 0, run.stdout + run.stderr
+    episode = json.loads((out / "episode-00000.json").read_text())
+    assert episode["task"] == "push_short" and len(episode["actions"]) == 2
+
+
+def test_a_built_in_that_fails_to_import_is_reported_and_skipped(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Built-ins load through the same guard as entry points: one broken built-in costs only its own kinds."""
+    from rac_core import plugins
+
+    monkeypatch.setitem(plugins.BUILTIN_PLUGINS, "builtins.broken", "rac_core.no_such_module")
+    host = PluginHost().load()
+    by_name = {p.name: p for p in host.plugins}
+    assert by_name["builtins.broken"].status == "failed" and "no_such_module" in by_name["builtins.broken"].error
+    assert {"static", "simulator", "ra"} <= set(host.registry.names("world_model"))
+    assert host.registry.names("task") == ["pick_place", "push"]

@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from rac_core.cli import app
-from rac_core.robot.show import MUJOCO_EDGE, overlay
+from rac_core.eval.robot_show import MUJOCO_EDGE, overlay
 
 WIDTH, HEIGHT, SCALE = 64, 48, 6  # the default views' working size and upscaling
 LINE = re.compile(r"^(\w+): IoU (\d+\.\d+) \(torch vs MuJoCo\), robot (\d+\.\d)% of pixels \(torch (\d+\.\d)%\)", re.MULTILINE)

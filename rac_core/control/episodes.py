@@ -10,27 +10,20 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 
 from rac_core.control.controller import Controller
-from rac_core.eval.stats import wilson_interval
 from rac_core.io import atomic_path, atomic_write_bytes, atomic_write_text, encode_gif
-from rac_core.protocols import Goal
-from rac_core.robot.spec import RobotSpec
-from rac_core.sim.env import EnvObservation, TabletopEnv
+from rac_core.sim.env import TabletopEnv
 from rac_core.sim.scene import SceneConfig
-from rac_core.sim.tasks import PickPlaceTask, PushTask
+from rac_core.sim.tasks import Task
+from rac_core.stats import wilson_interval
 from rac_core.threads import tick as follow_free_cores
 
 __all__ = [
-    "TASKS",
-    "Task",
     "EpisodeResult",
     "EpisodeFrames",
-    "make_task",
-    "sample_instance",
     "environment_for",
     "run_episode",
     "run_episodes",
@@ -40,48 +33,6 @@ __all__ = [
     "save_frames",
     "load_frames",
 ]
-
-TASKS = {"push": PushTask, "pick_place": PickPlaceTask}
-
-
-class Task(Protocol):
-    """What the episode runner needs from a task (:class:`PushTask`, :class:`PickPlaceTask`)."""
-
-    name: str
-
-    @property
-    def steps(self) -> int: ...
-
-    def scene(self, base: SceneConfig | None = None) -> SceneConfig: ...
-
-    def check_robot(self, robot: RobotSpec) -> None: ...
-
-    def reset(self, env: TabletopEnv, instance: object) -> EnvObservation: ...
-
-    def goals(self, env: TabletopEnv, instance: object) -> list[Goal]: ...
-
-    def goal_index(self, step: int) -> int: ...
-
-    def actions_left(self, step: int) -> int | None: ...
-
-    def distance(self, observation: EnvObservation, instance: object) -> float: ...
-
-    def success(self, observation: EnvObservation, instance: object) -> bool: ...
-
-
-def make_task(name: str) -> Task:
-    """The task called ``name`` with its default geometry."""
-    if name not in TASKS:
-        raise ValueError(f"unknown task {name!r}; known tasks: {sorted(TASKS)}")
-    return TASKS[name]()
-
-
-def sample_instance(task: Task, seed: int, robot: RobotSpec) -> object:
-    """Instance ``seed`` of ``task`` for ``robot`` (pushing happens at the robot's push height)."""
-    if isinstance(task, PushTask):
-        return task.sample(seed, robot.push_height)
-    return task.sample(seed)  # type: ignore[attr-defined]
-
 
 def environment_for(controller: Controller, task: Task, threads: int = 0) -> TabletopEnv:
     """The tabletop with the controller's robot (and variant) seen through the controller's cameras.
@@ -255,7 +206,7 @@ def run_episodes(
             if path is not None and path.is_file():
                 results.append(EpisodeResult.from_json(path))
             else:
-                result, pictures = run_episode(controller, env, task, sample_instance(task, instance_seed, controller.robot.spec))  # type: ignore[attr-defined]
+                result, pictures = run_episode(controller, env, task, task.instance(instance_seed, controller.robot.spec))  # type: ignore[attr-defined]
                 if path is not None:
                     if gifs:
                         write_gif(path.with_suffix(".gif"), episode_gif_frames(pictures))

@@ -238,7 +238,7 @@ def run_cost_isolation(config: CostIsolationConfig, out: Path, progress: bool = 
         ValueError: invalid controller settings (named, before anything runs), or ``out`` holding a
             study with other settings.
     """
-    import rac_core
+    from rac_core.build import build
     from rac_core.control.episodes import environment_for, run_episodes, summarise
     from rac_core.sim.tasks import PushTask
 
@@ -250,7 +250,7 @@ def run_cost_isolation(config: CostIsolationConfig, out: Path, progress: bool = 
 
     per_cost: dict[str, Any] = {}
     for name, section in sections.items():
-        controller = rac_core.build(section)
+        controller = build(section)
         env = environment_for(controller, task, threads=config.threads)
         try:
             results = run_episodes(
@@ -310,9 +310,7 @@ def robot_coverage(env, task, result, robot) -> tuple[float, float, float]:
     robot's pixels come from the simulator's segmentation. A robot-aware cost cannot see errors under
     the robot, so failures with much of the goal hidden are the occlusion minima of a single view.
     """
-    from rac_core.control.episodes import sample_instance
-
-    instance = sample_instance(task, result.seed, robot)
+    instance = task.instance(result.seed, robot)
     observation = task.reset(env, instance)
     goal_images = task.goals(env, instance)[0].images.numpy()
     for action in result.actions:

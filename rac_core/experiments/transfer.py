@@ -411,7 +411,7 @@ def _kind_problems(config: TransferConfig, registry: Registry) -> list[tuple[str
 def _grasp_problems(config: TransferConfig, registry: Registry) -> list[tuple[str, str]]:
     """Robots of the ``pick_place`` section (the source robots it collects on, the robots it
     controls) that have no gripper."""
-    from rac_core.robot.arm import registered_spec
+    from rac_core.build import registered_spec
     from rac_core.sim.grasp import GripperError, require_gripper
 
     pick_place = config.pick_place
@@ -523,8 +523,8 @@ def _collect(runner: StageRunner, config: TransferConfig, robot: str, column: Va
     settings = {"robot": robot, "variant": variant, "episodes": count, "length": c.length, "seed": seed}
 
     def collect_episodes(folder: Path) -> dict:
+        from rac_core.build import registered_spec
         from rac_core.data import collect
-        from rac_core.robot.arm import registered_spec
         from rac_core.sim.collection import RandomEpisodes, RandomPolicyConfig
 
         spec, robot_variant = registered_spec(robot, variant)
@@ -610,7 +610,7 @@ def _control(runner: StageRunner, config: TransferConfig, target: str, choice: C
     assert control is not None
     controller = _controller(config, target, choice, model, control.task, {"kind": choice.cost}, control.planner, [FRONT_VIEW], control.action_low,
                              control.action_high)
-    return _run_control(runner, config, f"control-{target}-{choice.stage_model}-{choice.cost}", controller, control.task, control.steps,
+    return _run_control(runner, config, f"control-{target}-{choice.stage_model}-{choice.cost}", controller, {"kind": control.task, "steps": control.steps},
                         control.episodes, control.gifs, f"{target} {choice.label}", model)
 
 
@@ -636,17 +636,18 @@ def _controller(config: TransferConfig, target: str, choice: ControllerChoice, m
     }
 
 
-def _run_control(runner: StageRunner, config: TransferConfig, name: str, controller: dict[str, Any], task_name: str, steps: int,
+def _run_control(runner: StageRunner, config: TransferConfig, name: str, controller: dict[str, Any], task_fields: dict[str, Any],
                  episodes: int, gifs: bool, label: str, model: Stage | None) -> Stage:
-    settings = {"controller": controller, "task": task_name, "steps": steps, "episodes": episodes, "seed": config.seed}
+    """Episodes of ``controller`` on the task ``task_fields`` give (its kind and config fields)."""
+    from rac_core.build import build, build_task
+
+    task = build_task(task_fields)  # a bad task fails before the stage starts
+    settings = {"controller": controller, "task": task.name, "steps": task.steps, "episodes": episodes, "seed": config.seed}
 
     def run_control(folder: Path) -> dict:
-        import rac_core
         from rac_core.control.episodes import environment_for, run_episodes, summarise
-        from rac_core.sim.tasks import PickPlaceTask, PushTask, PushTaskConfig
 
-        built = rac_core.build(controller)
-        task = PushTask(PushTaskConfig(steps=steps)) if task_name == "push" else PickPlaceTask()
+        built = build(controller)
         env = environment_for(built, task)
         results = run_episodes(built, env, task, episodes, seed=config.seed, out=folder, gifs=gifs, label=label)
         env.close()
@@ -660,8 +661,6 @@ def _run_control(runner: StageRunner, config: TransferConfig, name: str, control
 def _pick_place(runner: StageRunner, config: TransferConfig) -> tuple[list[dict[str, Any]], dict[str, Stage]]:
     """Grasping data, 5-D world models and the pick-and-place episodes: (result rows, models)."""
     from rac_core.sim.scene import FRONT_VIEW, SIDE_VIEW
-    from rac_core.sim.tasks import PickPlaceTask
-
     pp = config.pick_place
     assert pp is not None
     cameras = [FRONT_VIEW, SIDE_VIEW][: max(pp.views)]
@@ -680,7 +679,7 @@ def _pick_place(runner: StageRunner, config: TransferConfig) -> tuple[list[dict[
                 controller = _controller(config, target, choice, model, "pick_place", cost, pp.planner, cameras[:views], pp.action_low, pp.action_high,
                                          gripper)
                 name = f"control-{target}-{choice.world_model}-{choice.cost}-pick_place-{views}view"
-                stage = _run_control(runner, config, name, controller, "pick_place", PickPlaceTask().steps, pp.control_episodes, pp.gifs,
+                stage = _run_control(runner, config, name, controller, {"kind": "pick_place"}, pp.control_episodes, pp.gifs,
                                      f"{target} {choice.label} pick-and-place, {views} view(s)", model)
                 rows.append({"robot": target, "controller": choice.label, "views": views, "folder": str(stage.folder), **stage.result})
     return rows, {f"{MODEL_LABELS[kind]} (pick-and-place)": stage for kind, stage in models.items()}
@@ -694,8 +693,8 @@ def _collect_grasping(runner: StageRunner, config: TransferConfig, robot: str, c
     settings = {"robot": robot, "episodes": pp.episodes, "length": pp.length, "seed": seed, "cameras": views}
 
     def collect_episodes(folder: Path) -> dict:
+        from rac_core.build import registered_spec
         from rac_core.data import collect
-        from rac_core.robot.arm import registered_spec
         from rac_core.sim.pick_place_data import PickPlaceEpisodes, PickPlacePolicyConfig
         from rac_core.sim.scene import SceneConfig
 

@@ -70,7 +70,7 @@ def drive(
         driver_config: YAML mapping of keyword arguments for the driver's factory.
         safety: YAML of :class:`SafetyLimits` fields (default: the defaults).
     """
-    import rac_core
+    from rac_core.build import build
     from rac_core.validation import load_model_file
     from rac_core.yaml_files import read_yaml_mapping
 
@@ -79,7 +79,7 @@ def drive(
         make_driver(kind, kinds)  # raises the one-line error listing the known kinds, before anything is built
     limits = load_model_file(SafetyLimits, safety, "safety limits") if safety else SafetyLimits()
     options = read_yaml_mapping(driver_config, "driver config") if driver_config else {}
-    controller = rac_core.build(config)
+    controller = build(config)
     try:
         if len(goals) != len(controller.cameras):
             raise ValueError(

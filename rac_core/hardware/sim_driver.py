@@ -9,18 +9,16 @@ position control for one action's duration. Simulated time only passes inside :m
 from __future__ import annotations
 
 import os
-from typing import Literal
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
+from rac_core.build import build_task, registered_spec  # noqa: E402
 from rac_core.camera import Camera  # noqa: E402
 from rac_core.config import CameraConfig  # noqa: E402
-from rac_core.control.episodes import make_task, sample_instance  # noqa: E402
 from rac_core.hardware.driver import DriverObservation, StopOnExit  # noqa: E402
 from rac_core.protocols import Goal  # noqa: E402
-from rac_core.robot.arm import registered_spec  # noqa: E402
 from rac_core.robot.spec import RobotSpec  # noqa: E402
 from rac_core.sim.env import EnvObservation, TabletopEnv  # noqa: E402
 from rac_core.sim.scene import FRONT_VIEW, SceneConfig  # noqa: E402
@@ -49,26 +47,27 @@ class SimulatedDriver(StopOnExit):
 
     Raises:
         UnknownKindError: no such robot (the installed ones are listed).
-        ValueError: unknown task, a task the robot cannot do, or a bad instance.
+        UnknownKindError: no such task.
+        ValueError: a task the robot cannot do, or a bad instance.
     """
 
     def __init__(
         self,
         robot: str = "franka",
-        task: Literal["push", "pick_place"] = "push",
+        task: str = "push",
         instance: int = 0,
         cameras: list[CameraConfig] | None = None,
     ) -> None:
         if isinstance(instance, bool) or not isinstance(instance, (int, np.integer)) or not 0 <= instance <= SEED_MAX:
             raise ValueError(f"instance must be an integer from 0 to {SEED_MAX}, got {instance!r}")
-        self.task = make_task(task)
+        self.task = build_task(task)
         spec, variant = registered_spec(robot)
         self.task.check_robot(spec)
         views = list(cameras) if cameras is not None else [FRONT_VIEW]
         self.env = TabletopEnv(spec, self.task.scene(SceneConfig(cameras=views)), variant)
         self.spec: RobotSpec = spec
         self.cameras: list[Camera] = list(self.env.cameras)
-        self.instance = sample_instance(self.task, int(instance), spec)
+        self.instance = self.task.instance(int(instance), spec)
         self.stops = 0
         self._closed = False
         try:

@@ -14,14 +14,14 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from rac_core.camera import Camera
 from rac_core.protocols import RobotRollout, RobotState
-from rac_core.registry import BuildContext, ComponentConfig, Register, Registry
+from rac_core.registry import BuildContext, ComponentConfig, Register
 from rac_core.robot.ik import solve_ik
 from rac_core.robot.kinematics import Kinematics
 from rac_core.robot.mask_renderer import TorchMaskRenderer
 from rac_core.robot.spec import RobotSpec
 from rac_core.robot.variants import RobotVariant
 
-__all__ = ["VariantConfig", "RobotConfig", "ArmRobot", "register_arm", "registered_spec"]
+__all__ = ["VariantConfig", "RobotConfig", "ArmRobot", "register_arm"]
 
 
 class VariantConfig(BaseModel):
@@ -202,27 +202,3 @@ def register_arm(register: Register, spec: RobotSpec, config: type[RobotConfig] 
     """Register ``spec`` as a robot kind (what a robot plugin's hook calls)."""
     factory: Callable[[Any, BuildContext], ArmRobot] = lambda cfg, ctx: ArmRobot.from_config(spec, cfg, ctx)  # noqa: E731
     register(spec.name, config, factory, description=spec.description or f"robot arm {spec.name}")
-
-
-def registered_spec(name: str, variant: dict | None = None, registry: Registry | None = None) -> tuple[RobotSpec, RobotVariant | None]:
-    """The spec (and variant) of robot kind ``name``, as its plugin registered it.
-
-    Args:
-        name: robot kind, e.g. ``"so101"``.
-        variant: optional variant fields (see :class:`VariantConfig`).
-
-    Raises:
-        UnknownKindError: no such robot (the message lists the installed ones).
-        ValueError: the robot is not a spec-based arm (so it cannot be simulated).
-    """
-    from rac_core.build import build_component
-
-    if registry is None:
-        from rac_core.plugins import get_registry
-
-        registry = get_registry()
-    config = registry.get("robot", name).config_model.model_validate({"kind": name, **({"variant": variant} if variant else {})})
-    robot = build_component("robot", config, BuildContext(registry=registry), registry)
-    if not isinstance(robot, ArmRobot):
-        raise ValueError(f"robot {name!r} ({type(robot).__name__}) has no RobotSpec, so it cannot be simulated")
-    return robot.spec, robot.variant

@@ -25,7 +25,7 @@ import torch  # noqa: E402
 from mujoco import batch as mj_batch  # noqa: E402
 
 from rac_core.protocols import Observation, RobotState  # noqa: E402
-from rac_core.robot.arm import ArmRobot  # noqa: E402
+from rac_core.robot.kinematics import Kinematics  # noqa: E402
 from rac_core.robot.spec import RobotSpec  # noqa: E402
 from rac_core.robot.variants import RobotVariant  # noqa: E402
 from rac_core.sim.ik import ArmIK, clip_target  # noqa: E402
@@ -134,14 +134,14 @@ class TabletopEnv:
         self.scene: Scene = build_scene(robot, scene, variant)
         self.model = self.scene.model
         self.data = mujoco.MjData(self.model)
-        self.arm = ArmRobot(robot, variant)
+        self.kinematics = Kinematics.from_spec(robot, variant)
         self.cameras = self.scene.cameras
         self.substeps = max(1, round(action_seconds / self.model.opt.timestep))
         self.depth = depth
         self.threads = threads
         self.renderer = SceneRenderer(self.scene, self.scene.config.supersample)
         self.height, self.width = self.renderer.height, self.renderer.width
-        self.ik = ArmIK(self.scene, self.arm.kinematics, self.arm.ik_iterations)
+        self.ik = ArmIK(self.scene, self.kinematics)
         self.motion = JointMotion(self.scene, self.substeps)
         self._render_data = mujoco.MjData(self.model)
         self._probe = mujoco.MjData(self.model)  # clearance checks of candidate starts

@@ -4,8 +4,8 @@ Entry points: :func:`train` and :func:`finetune` (the ``rac train`` / ``rac fine
 :func:`load_checkpoint` / :func:`save_checkpoint`.
 """
 
-from rac_core.training.checkpoints import Checkpoint, CheckpointError, load_checkpoint, save_checkpoint
 from rac_core.training.trainer import CHECKPOINT_NAME, TrainConfig, TrainResult, finetune, train
+from rac_core.world_models.checkpoints import Checkpoint, CheckpointError, load_checkpoint, save_checkpoint
 
 __all__ = [
     "CHECKPOINT_NAME",

@@ -30,7 +30,13 @@ from tqdm.auto import tqdm
 from rac_core.io import atomic_write_text
 from rac_core.threads import tick as follow_free_cores
 from rac_core.training.augment import add_occluders
-from rac_core.training.checkpoints import (
+from rac_core.training.data import Batch, EpochBatchSampler, SampleInfo, mix_datasets, to_batch
+from rac_core.training.distributed import Replica, gather_from_replicas, join, leave, mean_over_replicas
+from rac_core.training.losses import image_l1, world_l1
+from rac_core.training.schedule import teacher_mask, teacher_probability
+from rac_core.training.visuals import image_grid, mask_frames
+from rac_core.validation import Device, PositiveFinite, Seed
+from rac_core.world_models.checkpoints import (
     Checkpoint,
     CheckpointError,
     Fingerprint,
@@ -40,12 +46,6 @@ from rac_core.training.checkpoints import (
     restore_rng,
     save_checkpoint,
 )
-from rac_core.training.data import Batch, EpochBatchSampler, SampleInfo, mix_datasets, to_batch
-from rac_core.training.distributed import Replica, gather_from_replicas, join, leave, mean_over_replicas
-from rac_core.training.losses import image_l1, world_l1
-from rac_core.training.schedule import teacher_mask, teacher_probability
-from rac_core.training.visuals import image_grid, mask_frames
-from rac_core.validation import Device, PositiveFinite, Seed
 from rac_core.world_models.svg import SVG, Kind, SVGOptions, SVGSpec, make_spec
 
 __all__ = ["TrainConfig", "TrainResult", "train", "finetune", "CHECKPOINT_NAME"]

@@ -20,10 +20,11 @@ from typing import Callable, Literal
 import torch
 from pydantic import Field
 
+from rac_core.hookspecs import hookimpl
 from rac_core.images import to_model
 from rac_core.protocols import Observation, Prediction, RobotRollout, RobotState
 from rac_core.registry import BuildContext, ComponentConfig, Register
-from rac_core.training.checkpoints import load_checkpoint
+from rac_core.world_models.checkpoints import load_checkpoint
 from rac_core.world_models.svg import SVG, SVGOptions, SVGSpec, make_spec
 
 __all__ = [
@@ -33,7 +34,6 @@ __all__ = [
     "VFStateWorldConfig",
     "LearnedWorldModel",
     "build_learned_world_model",
-    "register_learned_world_models",
 ]
 
 Normaliser = Callable[[torch.Tensor], torch.Tensor]
@@ -258,8 +258,9 @@ def _checked_spec(config: LearnedWorldConfig, kind: str, found: SVGSpec, image_s
     return found
 
 
-def register_learned_world_models(register: Register) -> None:
-    """Register ``ra``, ``vf`` and ``vf_state`` (called from the built-in plugin)."""
+@hookimpl
+def rac_register_world_models(register: Register) -> None:
+    """The built-in plugin ``builtins.learned``: ``ra``, ``vf`` and ``vf_state``."""
     register("ra", RAWorldConfig, build_learned_world_model, description="robot-aware SVG world model: masked inputs, world-pixel loss")
     register("vf", VFWorldConfig, build_learned_world_model, description="Visual Foresight baseline: SVG on image + action")
     register("vf_state", VFStateWorldConfig, build_learned_world_model, description="VF+State baseline: SVG on image + action + state")

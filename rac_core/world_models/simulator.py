@@ -14,15 +14,17 @@ builds that one the same way), so a saved state of one restores exactly in the o
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
-from pydantic import Field
+from pydantic import Field, ValidationInfo, field_validator
 
+from rac_core.config import validate_component
+from rac_core.hookspecs import hookimpl
 from rac_core.images import to_model
 from rac_core.protocols import Observation, Prediction, RobotRollout
-from rac_core.registry import BuildContext, ComponentConfig
+from rac_core.registry import BuildContext, ComponentConfig, Register
 
 __all__ = ["SimulatorWorldConfig", "SimulatorWorldModel"]
 
@@ -34,7 +36,8 @@ class SimulatorWorldConfig(ComponentConfig):
         action_dim: action size A it accepts (2 for pushing, 5 for the full action space).
         scene: the tabletop scene (:class:`rac_core.sim.scene.SceneConfig` fields); default: the
             default scene seen through the controller's cameras.
-        task: the task whose scene the observations come from: ``push`` uses ``scene`` unchanged,
+        task: the task kind whose scene the observations come from, or its config fields with
+            ``kind`` (a task with changed geometry): ``push`` uses ``scene`` unchanged,
             ``pick_place`` adds its block and platform (as the episode environment does).
         threads: worker threads that run the candidates (0: one per CPU).
     """
@@ -42,8 +45,19 @@ class SimulatorWorldConfig(ComponentConfig):
     kind: str = "simulator"
     action_dim: int = Field(2, ge=1)
     scene: dict[str, Any] | None = None
-    task: Literal["push", "pick_place"] = "push"
+    task: str | dict[str, Any] = "push"
     threads: int = Field(0, ge=0)
+
+    @field_validator("task")
+    @classmethod
+    def _registered_task(cls, task: str | dict[str, Any], info: ValidationInfo) -> str | dict[str, Any]:
+        """A task kind of the registry the config is validated against (when there is one)."""
+        registry = (info.context or {}).get("registry")
+        if registry is not None:
+            problems = validate_component("task", task, registry)[1]
+            if problems:
+                raise ValueError("; ".join(f"{path}: {message}" for path, message in problems))
+        return task
 
 
 class SimulatorWorldModel:
@@ -66,8 +80,6 @@ class SimulatorWorldModel:
     def from_config(cls, config: SimulatorWorldConfig, context: BuildContext) -> "SimulatorWorldModel":
         from rac_core.sim.env import TabletopEnv
         from rac_core.sim.scene import SceneConfig
-        from rac_core.sim.tasks import PickPlaceTask
-
         robot = context.robot
         if robot is None or not hasattr(robot, "spec"):
             raise ValueError("the simulator world model needs an arm robot built from a robot plugin (BuildContext.robot.spec)")
@@ -80,7 +92,8 @@ class SimulatorWorldModel:
                 "the simulator world model needs its scene: give world_model.scene, or build the controller "
                 "with rac_core.build so the controller's cameras are known (BuildContext.camera_configs)"
             )
-        scene = PickPlaceTask().scene(base) if config.task == "pick_place" else base
+        task = _task(config.task, context)
+        scene = task.scene(base)
         if context.cameras:
             expected = [(c.width, c.height) for c in context.cameras]
             got = [(c.width, c.height) for c in scene.cameras]
@@ -90,7 +103,7 @@ class SimulatorWorldModel:
                     "the scene must be seen through the controller's cameras"
                 )
         env = TabletopEnv(robot.spec, scene, getattr(robot, "variant", None), threads=config.threads)
-        return cls(env, config.action_dim, config.task)
+        return cls(env, config.action_dim, task.name)
 
     def predict(self, observation: Observation, actions: torch.Tensor, robot: RobotRollout) -> Prediction:
         """Images ``[B, T, V, 3, H, W]`` in [0, 1]: every candidate simulated from ``observation.sim_state``.
@@ -129,3 +142,25 @@ class SimulatorWorldModel:
     def close(self) -> None:
         """Release the renderer."""
         self.env.close()
+
+
+
+def _task(task: str | dict[str, Any], context: BuildContext) -> Any:
+    """The registered task ``task`` names (or whose config fields it holds), built as ``rac_core.build.build_task`` does."""
+    from rac_core.plugins import get_registry
+
+    registry = context.registry if context.registry is not None else get_registry()
+    fields = {"kind": task} if isinstance(task, str) else dict(task)
+    registration = registry.get("task", str(fields.get("kind")))
+    return registration.factory(registration.config_model.model_validate(fields), context)
+
+
+@hookimpl
+def rac_register_world_models(register: Register) -> None:
+    """The built-in plugin ``builtins.simulator``."""
+    register(
+        "simulator",
+        SimulatorWorldConfig,
+        SimulatorWorldModel.from_config,
+        description="ground-truth MuJoCo dynamics, for evaluating costs and planners in isolation",
+    )

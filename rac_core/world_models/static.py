@@ -10,9 +10,10 @@ from __future__ import annotations
 import torch
 from pydantic import Field
 
+from rac_core.hookspecs import hookimpl
 from rac_core.images import to_model
 from rac_core.protocols import Observation, Prediction, RobotRollout
-from rac_core.registry import BuildContext, ComponentConfig
+from rac_core.registry import BuildContext, ComponentConfig, Register
 
 __all__ = ["StaticWorldConfig", "StaticWorldModel"]
 
@@ -49,3 +50,9 @@ class StaticWorldModel:
         B, T = actions.shape[:2]
         frame = to_model(observation.images).to(actions.device)  # [V, 3, H, W]
         return Prediction(images=frame.expand(B, T, *frame.shape), robot=robot)
+
+
+@hookimpl
+def rac_register_world_models(register: Register) -> None:
+    """The built-in plugin ``builtins.static``."""
+    register("static", StaticWorldConfig, StaticWorldModel.from_config, description="nothing but the robot moves (baseline, no training)")

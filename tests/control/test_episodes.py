@@ -11,9 +11,10 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
+from rac_core.build import build_task
 from rac_core.cli import app
-from rac_core.control.episodes import EpisodeFrames, EpisodeResult, episode_gif_frames, load_frames, make_task, summarise
-from rac_core.eval.stats import wilson_interval
+from rac_core.control.episodes import EpisodeFrames, EpisodeResult, episode_gif_frames, load_frames, summarise
+from rac_core.stats import wilson_interval
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -35,7 +36,7 @@ def test_rac_control_writes_episodes_and_resumes(tmp_path: Path) -> None:
     records = sorted(out.glob("episode-*.json"))
     assert [p.name for p in records] == ["episode-00007.json", "episode-00008.json"]
     episode = json.loads(records[0].read_text())
-    steps = make_task("push").steps
+    steps = build_task("push").steps
     assert episode["seed"] == 7 and episode["robot"] == "franka" and episode["task"] == "push"
     assert len(episode["actions"]) == len(episode["distances"]) == len(episode["planning_seconds"]) == steps
     assert len(episode["object_positions"]) == steps + 1 and episode["object_positions"][0][2] > 0
@@ -62,7 +63,7 @@ def test_rac_control_rejects_bad_input(tmp_path: Path) -> None:
     missing = CliRunner().invoke(app, ["control", "--config", str(tmp_path / "none.yaml")])
     assert missing.exit_code == 1 and "none.yaml" in missing.output
     task = CliRunner().invoke(app, ["control", "--config", str(tiny_config(tmp_path)), "--task", "stack"])
-    assert task.exit_code == 1 and "unknown task 'stack'" in task.output
+    assert task.exit_code == 1 and "unknown task kind 'stack'; installed task kinds: pick_place, push" in task.output
 
 
 def test_gif_frames_blend_the_goal_beside_it() -> None:
@@ -104,14 +105,14 @@ def test_a_simulator_built_for_another_task_is_refused(tmp_path: Path) -> None:
     controller = rac_core.build(config)
     try:
         with pytest.raises(ValueError, match="world_model.task is 'push' but the episodes run the 'pick_place' task"):
-            environment_for(controller, make_task("pick_place"))
-        environment_for(controller, make_task("push")).close()
+            environment_for(controller, build_task("pick_place"))
+        environment_for(controller, build_task("push")).close()
     finally:
         controller.close()
 
 
 def test_exact_mcnemar_matches_the_binomial_tail() -> None:
-    from rac_core.eval.stats import exact_mcnemar
+    from rac_core.stats import exact_mcnemar
 
     assert exact_mcnemar(0, 0) == 1.0 and exact_mcnemar(3, 3) == 1.0
     assert exact_mcnemar(7, 4) == pytest.approx(2 * (1 + 11 + 55 + 165 + 330) / 2**11)  # 0.549

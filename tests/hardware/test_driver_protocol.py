@@ -120,8 +120,8 @@ def test_simulated_driver_moves_stops_and_closes() -> None:
 def test_simulated_driver_refuses_bad_arguments() -> None:
     with pytest.raises(ValueError, match="instance must be an integer from 0 to 4294967295, got -1"):
         SimulatedDriver(instance=-1)
-    with pytest.raises(ValueError, match="unknown task 'stack'"):
-        SimulatedDriver(task="stack")  # type: ignore[arg-type]
+    with pytest.raises(UnknownKindError, match="unknown task kind 'stack'; installed task kinds: pick_place, push"):
+        SimulatedDriver(task="stack")
     with pytest.raises(UnknownKindError, match="frnaka"):
         SimulatedDriver(robot="frnaka")
 

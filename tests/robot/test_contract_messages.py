@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rac_core.robot.arm import ArmRobot, registered_spec
+from rac_core.build import registered_spec
+from rac_core.robot.arm import ArmRobot
 from rac_core.robot.kinematics import rpy_matrix
 from rac_core.robot.spec import RobotSpec, Workspace
 from rac_core.testing.robots import PinocchioReference, RobotContract

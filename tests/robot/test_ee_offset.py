@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from rac_core.robot.arm import registered_spec
+from rac_core.build import registered_spec
 from rac_core.robot.ik import solve_ik
 from rac_core.robot.kinematics import Kinematics
 from rac_core.robot.spec import RobotSpec

@@ -8,9 +8,9 @@ import math
 import pytest
 import torch
 
+from rac_core.build import registered_spec
 from rac_core.robot.ik import _damped_solve, solve_ik
 from rac_core.robot.kinematics import Kinematics
-from rac_core.robot.arm import registered_spec
 from rac_core.robot.spec import RobotSpec
 
 ROBOTS = ("so101", "franka", "ur5")

@@ -10,8 +10,8 @@ import pinocchio as pin
 import pytest
 import torch
 
+from rac_core.build import registered_spec
 from rac_core.robot.kinematics import Kinematics, rpy_matrix, yaw_of_rotation
-from rac_core.robot.arm import registered_spec
 from rac_core.robot.spec import RobotSpec
 from rac_core.robot.urdf import load_urdf
 from rac_core.robot.variants import RobotVariant

@@ -14,12 +14,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 
+from rac_core.build import registered_spec
 from rac_core.camera import Camera  # noqa: E402
 from rac_core.robot.kinematics import Kinematics  # noqa: E402
 from rac_core.robot.mask_renderer import TorchMaskRenderer  # noqa: E402
 from rac_core.robot.masks import MujocoMaskRenderer, refine_mask_with_depth  # noqa: E402
 from rac_core.robot.mujoco_model import attach_robot, robot_scene  # noqa: E402
-from rac_core.robot.arm import registered_spec
 from rac_core.robot.spec import RobotSpec, Workspace  # noqa: E402
 
 N_CONFIGS = 200

@@ -13,9 +13,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 
+from rac_core.build import registered_spec
 from rac_core.camera import Camera  # noqa: E402
 from rac_core.robot.mujoco_model import RobotScene, attach_robot, robot_scene  # noqa: E402
-from rac_core.robot.arm import registered_spec
 from rac_core.robot.spec import RobotSpec  # noqa: E402
 from rac_core.robot.variants import RobotVariant  # noqa: E402
 

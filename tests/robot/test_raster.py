@@ -11,8 +11,9 @@ import torch
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from rac_core.build import registered_spec
 from rac_core.config import CameraConfig
-from rac_core.robot.arm import ArmRobot, registered_spec
+from rac_core.robot.arm import ArmRobot
 from rac_core.robot.mask_renderer import TorchMaskRenderer
 from rac_core.robot.raster import SilhouetteRasteriser, weld, wind_outward
 from rac_core.sim.scene import SceneConfig, build_scene

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rac_core.robot.arm import registered_spec
+from rac_core.build import registered_spec
 from rac_core.testing.tracking import tracking_errors
 
 

@@ -16,7 +16,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 
-from rac_core.robot.arm import registered_spec
+from rac_core.build import registered_spec
 from rac_core.robot.spec import RobotSpec  # noqa: E402
 from rac_core.robot.urdf import load_urdf, mujoco_urdf, urdf_link_names  # noqa: E402
 from rac_core.robot.variants import RobotVariant  # noqa: E402

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rac_core.robot.arm import registered_spec
+from rac_core.build import registered_spec
 from rac_core.robot.kinematics import Kinematics
 from rac_core.robot.mujoco_model import robot_scene
 from rac_core.robot.spec import example_robot_data_dir

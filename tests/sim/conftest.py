@@ -9,8 +9,8 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from rac_core.build import registered_spec  # noqa: E402
 from rac_core.sim.env import TabletopEnv  # noqa: E402
-from rac_core.robot.arm import registered_spec  # noqa: E402
 from rac_core.sim.scene import SceneConfig  # noqa: E402
 from rac_core.sim.tasks import PickPlaceTaskConfig  # noqa: E402
 

@@ -10,8 +10,8 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
+from rac_core.build import registered_spec
 from rac_core.cli import app
-from rac_core.robot.arm import registered_spec
 from rac_core.sim.env import TabletopEnv
 from rac_core.sim.grasp import GripperError, measure_grasp, require_gripper
 from rac_core.sim.pick_place_data import PickPlaceEpisodes

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rac_core.build import registered_spec
 from rac_core.data import SequenceDataset, collect
-from rac_core.robot.arm import registered_spec
 from rac_core.sim.pick_place_data import PickPlaceEpisodes, PickPlacePolicyConfig
 from rac_core.sim.scene import FRONT_VIEW, SIDE_VIEW, SceneConfig
 

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
+from rac_core.build import registered_spec
 from rac_core.data import SequenceDataset, collect, episode_seed
 from rac_core.sim.collection import RandomEpisodes, RandomPolicyConfig
-from rac_core.robot.arm import registered_spec
 
 
 def test_collection_round_trips(tmp_path: Path) -> None:

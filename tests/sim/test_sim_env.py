@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import torch
 
+from rac_core.build import registered_spec
+from rac_core.robot.arm import ArmRobot
 from rac_core.robot.ik import solve_ik
 from rac_core.sim.collection import RandomEpisodes, RandomPolicyConfig
 from rac_core.sim.ik import clip_target
-from rac_core.robot.arm import registered_spec
 
 OBJECT = np.array([[0.0, 0.0, 0.3]])
 
@@ -57,7 +58,7 @@ def test_state_restore_reproduces_a_step_exactly(make_env, robot: str) -> None:
 @pytest.mark.parametrize("robot", ["so101", "franka", "ur5"])
 def test_fast_ik_matches_the_batched_solver(make_env, robot: str) -> None:
     env = make_env(robot)
-    kin, spec = env.arm.kinematics, env.spec
+    kin, spec = env.kinematics, env.spec
     rng = np.random.default_rng(3)
     low, high = np.array(spec.workspace.low), np.array(spec.workspace.high)
     q = env.joints_for(np.r_[(low + high) / 2, 0.0])
@@ -76,7 +77,7 @@ def test_targets_match_the_robot_model(make_env) -> None:
     env = make_env("franka")
     ee = np.array([0.08, -0.05, 0.02, 1.4])
     for action in (np.array([0.05, -0.1]), np.array([0.05, -0.1, -0.02, 0.4, 1.0])):
-        expected = env.arm.targets(torch.from_numpy(ee)[None], torch.from_numpy(action)[None])[0].numpy()
+        expected = ArmRobot(env.spec).targets(torch.from_numpy(ee)[None], torch.from_numpy(action)[None])[0].numpy()
         np.testing.assert_allclose(clip_target(env.spec, ee, action), expected)
 
 
@@ -100,7 +101,7 @@ def test_observation(make_env) -> None:
     assert obs.images.shape == (V, H, W, 3) and obs.images.dtype == np.uint8
     assert obs.masks.shape == (V, H, W) and obs.masks.dtype == bool and obs.masks.any()
     assert obs.depth is None and obs.joints.shape == (env.spec.dof,)
-    expected = env.arm.ee_state(torch.from_numpy(obs.ee_pose.astype(np.float64)), torch.tensor(1.0)).numpy()
+    expected = ArmRobot(env.spec).ee_state(torch.from_numpy(obs.ee_pose.astype(np.float64)), torch.tensor(1.0)).numpy()
     np.testing.assert_allclose(obs.ee_state, expected, atol=1e-6)
     np.testing.assert_allclose(obs.object_poses[0, :2], OBJECT[0, :2], atol=2e-3)
     state = obs.to_observation().robot_state

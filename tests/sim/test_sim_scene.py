@@ -12,11 +12,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 
+from rac_core.build import registered_spec  # noqa: E402
 from rac_core.plugins import get_registry  # noqa: E402
 from rac_core.robot.mujoco_model import robot_mjspec  # noqa: E402
 from rac_core.sim.hand import COLLISION_GROUP  # noqa: E402
 from rac_core.sim.render import SceneRenderer  # noqa: E402
-from rac_core.robot.arm import registered_spec  # noqa: E402
 from rac_core.sim.scene import FRONT_VIEW, SIDE_VIEW, ObjectConfig, PlatformConfig, SceneConfig, build_scene  # noqa: E402
 
 ROBOTS = tuple(get_registry().names("robot"))  # every installed robot plugin

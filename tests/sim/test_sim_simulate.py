@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from rac_core.protocols import RobotState
+from rac_core.robot.arm import ArmRobot
 
 T = 3
 
@@ -19,7 +20,7 @@ def planned(env, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ee_pose=torch.from_numpy(obs.ee_pose.astype(np.float64)),
         gripper=torch.tensor(obs.gripper, dtype=torch.float64),
     )
-    rollout = env.arm.rollout(state, torch.from_numpy(actions), env.cameras)
+    rollout = ArmRobot(env.spec).rollout(state, torch.from_numpy(actions), env.cameras)
     return rollout.joint_positions.numpy(), rollout.ee_state[..., 4].numpy()
 
 

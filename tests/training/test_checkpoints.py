@@ -10,7 +10,7 @@ import pytest
 import torch
 from push_scenes import TINY
 
-from rac_core.training.checkpoints import (
+from rac_core.world_models.checkpoints import (
     Checkpoint,
     CheckpointError,
     capture_rng,

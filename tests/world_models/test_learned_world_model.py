@@ -12,7 +12,7 @@ from rac_core.plugins import PluginHost
 from rac_core.protocols import Observation, RobotRollout, RobotState, WorldModel
 from rac_core.registry import BuildContext
 from rac_core.testing.contract import ComponentContract
-from rac_core.training.checkpoints import Checkpoint, library_versions, save_checkpoint
+from rac_core.world_models.checkpoints import Checkpoint, library_versions, save_checkpoint
 from rac_core.world_models.learned import LearnedWorldModel, RAWorldConfig, VFStateWorldConfig, VFWorldConfig
 from rac_core.world_models.svg import SVG, SVGOptions, make_spec
 

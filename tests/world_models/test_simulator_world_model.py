@@ -14,8 +14,11 @@ import yaml
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import rac_core  # noqa: E402
-from rac_core.build import BuildError  # noqa: E402
-from rac_core.control.episodes import environment_for, make_task, sample_instance  # noqa: E402
+from rac_core.build import (
+    BuildError,  # noqa: E402
+    build_task,  # noqa: E402
+)
+from rac_core.control.episodes import environment_for  # noqa: E402
 from rac_core.images import to_uint8  # noqa: E402
 from rac_core.protocols import WorldModel  # noqa: E402
 from rac_core.sim.env import SimState  # noqa: E402
@@ -37,9 +40,9 @@ def setup():
     """A controller with the simulator world model, a second environment like the episode runner's,
     an observation of a push instance, candidates and their P_r rollout and prediction."""
     controller = rac_core.build(controller_config())
-    task = make_task("push")
+    task = build_task("push")
     env = environment_for(controller, task)
-    instance = sample_instance(task, 3, controller.robot.spec)
+    instance = task.instance(3, controller.robot.spec)
     observation = task.reset(env, instance).to_observation()
     generator = torch.Generator().manual_seed(0)
     actions = (torch.rand(B, T, 2, generator=generator) - 0.5) * 0.06
@@ -128,10 +131,10 @@ def test_builds_with_5d_actions_and_pick_place_scene() -> None:
     data = controller_config(action_dim=5, task="pick_place", threads=1)
     data["action"] = {"low": [-0.03, -0.03, -0.03, -0.5, 0.0], "high": [0.03, 0.03, 0.03, 0.5, 1.0]}
     controller = rac_core.build(data)
-    task = make_task("pick_place")
+    task = build_task("pick_place")
     env = environment_for(controller, task)
     try:
-        observation = task.reset(env, sample_instance(task, 0, controller.robot.spec)).to_observation()
+        observation = task.reset(env, task.instance(0, controller.robot.spec)).to_observation()
         actions = torch.zeros(2, 2, 5)
         actions[:, :, 4] = 1.0
         robot = controller.robot.rollout(observation.robot_state, actions, controller.cameras)

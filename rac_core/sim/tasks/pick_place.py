@@ -25,9 +25,10 @@ import weakref
 from dataclasses import dataclass
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from rac_core.protocols import Goal
+from rac_core.registry import ComponentConfig
 from rac_core.robot.spec import RobotSpec
 from rac_core.sim.env import EnvObservation, TabletopEnv
 from rac_core.sim.grasp import Grasp, measure_grasp, require_gripper
@@ -48,7 +49,7 @@ def _default_block() -> ObjectConfig:
     return ObjectConfig(size=(0.015, 0.015, 0.015), mass=0.05, friction=1.0)
 
 
-class PickPlaceTaskConfig(BaseModel):
+class PickPlaceTaskConfig(ComponentConfig):
     """Pick-and-place geometry, metres and radians.
 
     The paper starts the block with 6 cm of uniform noise next to the platform and the gripper
@@ -74,8 +75,7 @@ class PickPlaceTaskConfig(BaseModel):
             Panda's and the SO-101's fingers, at 30 N neither does.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
+    kind: str = "pick_place"
     platform: PlatformConfig = Field(default_factory=_default_platform)
     block: ObjectConfig = Field(default_factory=_default_block)
     start_centre: tuple[float, float] = (0.0, -0.045)
@@ -143,6 +143,10 @@ class PickPlaceTask:
             GripperError: ``robot`` has no gripper (see :func:`rac_core.sim.grasp.require_gripper`).
         """
         require_gripper(robot)
+
+    def instance(self, seed: int, robot: RobotSpec) -> PickPlaceInstance:
+        """The instance of ``seed``: the same for every robot."""
+        return self.sample(seed)
 
     def sample(self, seed: int) -> PickPlaceInstance:
         """The instance of ``seed`` (the same for every robot)."""

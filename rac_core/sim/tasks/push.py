@@ -15,9 +15,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from rac_core.protocols import Goal
+from rac_core.registry import ComponentConfig
 from rac_core.robot.spec import RobotSpec
 from rac_core.sim.env import EnvObservation, TabletopEnv
 from rac_core.sim.scene import SceneConfig
@@ -26,7 +27,7 @@ from rac_core.sim.tasks.common import goal, with_others_parked
 __all__ = ["PushTaskConfig", "PushInstance", "PushTask"]
 
 
-class PushTaskConfig(BaseModel):
+class PushTaskConfig(ComponentConfig):
     """Push task geometry, metres.
 
     The paper's push (a WidowX-sized workspace) starts the object within 5 cm of the centre and puts
@@ -44,8 +45,7 @@ class PushTaskConfig(BaseModel):
         success_threshold: success when the object ends within this distance of the goal.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
+    kind: str = "push"
     start_radius: float = Field(0.03, ge=0)
     goal_distance: float = Field(0.06, gt=0)
     behind_distance: float = Field(0.055, gt=0)
@@ -91,6 +91,10 @@ class PushTask:
 
     def check_robot(self, robot: RobotSpec) -> None:
         """Every robot can push: a bare flange as well as a hand."""
+
+    def instance(self, seed: int, robot: RobotSpec) -> PushInstance:
+        """The instance of ``seed`` for ``robot`` (pushing at its push height)."""
+        return self.sample(seed, robot.push_height)
 
     def sample(self, seed: int, push_height: float) -> PushInstance:
         """The instance of ``seed`` for a robot pushing at ``push_height``."""

@@ -98,7 +98,8 @@ def show_robot(
     """
     if scale < 1:
         raise ValueError(f"scale must be >= 1, got {scale}")
-    from rac_core.robot.arm import registered_spec
+    from rac_core.build import registered_spec
+    from rac_core.robot.arm import ArmRobot
     from rac_core.sim.env import TabletopEnv
 
     spec, variant = registered_spec(kind, variant_fields)
@@ -108,7 +109,7 @@ def show_robot(
         truth = _mujoco_masks(env)
     finally:
         env.close()
-    ours = env.arm.masks(torch.from_numpy(obs.joints[None].astype(np.float64)), torch.tensor([obs.gripper]), env.cameras)
+    ours = ArmRobot(spec, variant).masks(torch.from_numpy(obs.joints[None].astype(np.float64)), torch.tensor([obs.gripper]), env.cameras)
     ours = ours[0].cpu().numpy()
     out = Path(out_dir)
     reports = []

@@ -1,0 +1,69 @@
+"""The task protocol: what the episode runner, the gym environment and the simulated driver need
+from a tabletop task.
+
+A task is a registered kind (the ``rac_register_tasks`` hook) with a config model, so a new task is
+a plugin like a new robot: ``rac control --task NAME`` and ``rac_core.build.build_task(NAME)`` find it.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+from rac_core.protocols import Goal
+from rac_core.robot.spec import RobotSpec
+from rac_core.sim.env import EnvObservation, TabletopEnv
+from rac_core.sim.scene import SceneConfig
+
+__all__ = ["Task"]
+
+
+@runtime_checkable
+class Task(Protocol):
+    """A tabletop task: seeded instances, their start and goals, success.
+
+    Attributes:
+        name: the kind name (stored in every episode result).
+    """
+
+    name: str
+
+    @property
+    def steps(self) -> int:
+        """Actions per episode."""
+        ...
+
+    def scene(self, base: SceneConfig | None = None) -> SceneConfig:
+        """The scene the task runs in: ``base`` (cameras, objects) with what the task adds."""
+        ...
+
+    def check_robot(self, robot: RobotSpec) -> None:
+        """Raise (naming the robot and what is missing) if ``robot`` cannot do the task."""
+        ...
+
+    def instance(self, seed: int, robot: RobotSpec) -> object:
+        """Instance ``seed`` for ``robot``: every controller and robot gets the same one per seed."""
+        ...
+
+    def reset(self, env: TabletopEnv, instance: object) -> EnvObservation:
+        """Set ``instance`` up in ``env``; the first observation."""
+        ...
+
+    def goals(self, env: TabletopEnv, instance: object) -> list[Goal]:
+        """The goals in order (one for a single-goal task)."""
+        ...
+
+    def goal_index(self, step: int) -> int:
+        """Which goal action ``step`` (0-based) pursues."""
+        ...
+
+    def actions_left(self, step: int) -> int | None:
+        """Actions until the goal of ``step`` is due, that one included (None: no deadline)."""
+        ...
+
+    def distance(self, observation: EnvObservation, instance: object) -> float:
+        """Object-to-goal distance, metres."""
+        ...
+
+    def success(self, observation: EnvObservation, instance: object) -> bool:
+        """The task's success criterion."""
+        ...

@@ -200,6 +200,10 @@ class WorldModel(Protocol):
         """Predict images for ``actions [B, T, A]`` from one observation, given the robot's rollout."""
         ...
 
+    def close(self) -> None:
+        """Release what the model holds (a renderer, worker threads); may be called more than once."""
+        ...
+
 
 @runtime_checkable
 class Cost(Protocol):

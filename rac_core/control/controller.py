@@ -78,9 +78,13 @@ class Controller:
 
     def close(self) -> None:
         """Release what the components hold (the ``simulator`` world model's renderer); idempotent."""
-        close = getattr(self.world_model, "close", None)
-        if close is not None:
-            close()
+        self.world_model.close()
+
+    def __enter__(self) -> "Controller":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def objective(self, observation: Observation, goal: Goal, horizon: int | None = None) -> Objective:
         """``objective(actions [B, T, A]) -> cost [B]`` for one observation and goal.

@@ -15,11 +15,13 @@ import numpy as np
 
 from rac_core.control.controller import Controller
 from rac_core.io import atomic_path, atomic_write_bytes, atomic_write_text, encode_gif
+from rac_core.robot.arm import SimulatedRobot
 from rac_core.sim.env import TabletopEnv
 from rac_core.sim.scene import SceneConfig
 from rac_core.sim.tasks import Task
 from rac_core.stats import wilson_interval
 from rac_core.threads import tick as follow_free_cores
+from rac_core.world_models.simulator import SimulatorWorldModel
 
 __all__ = [
     "EpisodeResult",
@@ -44,13 +46,19 @@ def environment_for(controller: Controller, task: Task, threads: int = 0) -> Tab
     """
     if controller.config is None:
         raise ValueError("environment_for needs a controller from rac_core.build (it reads the config's cameras)")
-    simulated = getattr(controller.world_model, "task", None)
-    if simulated is not None and simulated != task.name:
-        raise ValueError(f"world_model.task is {simulated!r} but the episodes run the {task.name!r} task; set world_model.task: {task.name}")
-    base = SceneConfig(cameras=list(controller.config.cameras))
-    robot = controller.robot
-    task.check_robot(robot.spec)  # type: ignore[attr-defined]
-    return TabletopEnv(robot.spec, task.scene(base), getattr(robot, "variant", None), threads=threads)  # type: ignore[attr-defined]
+    model = controller.world_model
+    if isinstance(model, SimulatorWorldModel) and model.task != task.name:
+        raise ValueError(f"world_model.task is {model.task!r} but the episodes run the {task.name!r} task; set world_model.task: {task.name}")
+    robot = _simulated(controller)
+    task.check_robot(robot.spec)
+    return TabletopEnv(robot.spec, task.scene(SceneConfig(cameras=list(controller.config.cameras))), robot.variant, threads=threads)
+
+
+def _simulated(controller: Controller) -> SimulatedRobot:
+    """The controller's robot, which the tabletop must be able to simulate (a robot built from a spec)."""
+    if not isinstance(controller.robot, SimulatedRobot):
+        raise ValueError(f"robot {type(controller.robot).__name__} has no RobotSpec, so the tabletop cannot simulate it")
+    return controller.robot
 
 
 @dataclass
@@ -206,7 +214,7 @@ def run_episodes(
             if path is not None and path.is_file():
                 results.append(EpisodeResult.from_json(path))
             else:
-                result, pictures = run_episode(controller, env, task, task.instance(instance_seed, controller.robot.spec))  # type: ignore[attr-defined]
+                result, pictures = run_episode(controller, env, task, task.instance(instance_seed, _simulated(controller).spec))
                 if path is not None:
                     if gifs:
                         write_gif(path.with_suffix(".gif"), episode_gif_frames(pictures))

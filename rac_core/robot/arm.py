@@ -7,7 +7,7 @@ robot's masks in every camera from the resulting joints (batched torch renderer)
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any, Callable, Protocol, runtime_checkable
 
 import torch
 from pydantic import BaseModel, ConfigDict, Field
@@ -21,7 +21,7 @@ from rac_core.robot.mask_renderer import TorchMaskRenderer
 from rac_core.robot.spec import RobotSpec
 from rac_core.robot.variants import RobotVariant
 
-__all__ = ["VariantConfig", "RobotConfig", "ArmRobot", "register_arm"]
+__all__ = ["VariantConfig", "RobotConfig", "ArmRobot", "SimulatedRobot", "register_arm"]
 
 
 class VariantConfig(BaseModel):
@@ -59,6 +59,21 @@ class RobotConfig(ComponentConfig):
     variant: VariantConfig | None = None
     mask_tolerance_px: float | None = Field(None, ge=0)
     ik_iterations: int = Field(60, ge=1)
+
+
+@runtime_checkable
+class SimulatedRobot(Protocol):
+    """A robot model with the spec (and variant) it was built from, so rac's tabletop can simulate
+    it: what :class:`ArmRobot` is, and what the episode environment and the ``simulator`` world
+    model need.
+
+    Attributes:
+        spec: the robot.
+        variant: its appearance / morphology variant (None: as specified).
+    """
+
+    spec: RobotSpec
+    variant: RobotVariant | None
 
 
 class ArmRobot:

@@ -15,5 +15,6 @@ from rac_core.testing.contract import ComponentContract
 from rac_core.testing.costs import CostContract
 from rac_core.testing.planners import PlannerContract
 from rac_core.testing.robots import RobotContract
+from rac_core.testing.world_models import WorldModelContract
 
-__all__ = ["ComponentContract", "CostContract", "PlannerContract", "RobotContract"]
+__all__ = ["ComponentContract", "CostContract", "PlannerContract", "RobotContract", "WorldModelContract"]

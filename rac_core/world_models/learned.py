@@ -173,6 +173,9 @@ class LearnedWorldModel:
         masks = torch.cat([current.to(robot.masks.device).expand(batch, 1, -1, -1, -1), robot.masks], 1)  # [B, T+1, V, H, W]
         return masks.transpose(1, 2).reshape(batch * views, steps + 1, height, width)
 
+    def close(self) -> None:
+        """Nothing to release: the network is freed with the model."""
+
     def predict_sequences(
         self,
         start: torch.Tensor,

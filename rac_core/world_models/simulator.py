@@ -25,6 +25,7 @@ from rac_core.hookspecs import hookimpl
 from rac_core.images import to_model
 from rac_core.protocols import Observation, Prediction, RobotRollout
 from rac_core.registry import BuildContext, ComponentConfig, Register
+from rac_core.robot.arm import SimulatedRobot
 
 __all__ = ["SimulatorWorldConfig", "SimulatorWorldModel"]
 
@@ -81,7 +82,7 @@ class SimulatorWorldModel:
         from rac_core.sim.env import TabletopEnv
         from rac_core.sim.scene import SceneConfig
         robot = context.robot
-        if robot is None or not hasattr(robot, "spec"):
+        if not isinstance(robot, SimulatedRobot):
             raise ValueError("the simulator world model needs an arm robot built from a robot plugin (BuildContext.robot.spec)")
         if config.scene is not None:
             base = SceneConfig.model_validate(config.scene)
@@ -102,7 +103,7 @@ class SimulatorWorldModel:
                     f"the simulator's scene has cameras {got} (width, height) but the controller has {expected}; "
                     "the scene must be seen through the controller's cameras"
                 )
-        env = TabletopEnv(robot.spec, scene, getattr(robot, "variant", None), threads=config.threads)
+        env = TabletopEnv(robot.spec, scene, robot.variant, threads=config.threads)
         return cls(env, config.action_dim, task.name)
 
     def predict(self, observation: Observation, actions: torch.Tensor, robot: RobotRollout) -> Prediction:

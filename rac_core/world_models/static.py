@@ -51,6 +51,9 @@ class StaticWorldModel:
         frame = to_model(observation.images).to(actions.device)  # [V, 3, H, W]
         return Prediction(images=frame.expand(B, T, *frame.shape), robot=robot)
 
+    def close(self) -> None:
+        """Nothing to release."""
+
 
 @hookimpl
 def rac_register_world_models(register: Register) -> None:

@@ -1,7 +1,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import ClassVar
 
 import pytest
 import torch
@@ -11,31 +10,12 @@ from rac_core.config import CameraConfig
 from rac_core.plugins import PluginHost
 from rac_core.protocols import Observation, RobotRollout, RobotState, WorldModel
 from rac_core.registry import BuildContext
-from rac_core.testing.contract import ComponentContract
 from rac_core.world_models.checkpoints import Checkpoint, library_versions, save_checkpoint
 from rac_core.world_models.learned import LearnedWorldModel, RAWorldConfig, VFStateWorldConfig, VFWorldConfig
 from rac_core.world_models.svg import SVG, SVGOptions, make_spec
 
 TINY = dict(channels=(4, 8, 8), g_dim=8, z_dim=2, predictor_dim=8, latent_dim=4)
 W, H = 64, 48
-
-
-class TestRAContract(ComponentContract):
-    component = "world_model"
-    kind = "ra"
-    config: ClassVar[dict] = TINY
-
-
-class TestVFContract(ComponentContract):
-    component = "world_model"
-    kind = "vf"
-    config: ClassVar[dict] = TINY
-
-
-class TestVFStateContract(ComponentContract):
-    component = "world_model"
-    kind = "vf_state"
-    config: ClassVar[dict] = TINY
 
 
 class Workspace:

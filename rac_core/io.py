@@ -12,8 +12,9 @@ from typing import TYPE_CHECKING, Iterator
 
 if TYPE_CHECKING:
     import numpy as np
+    from matplotlib.figure import Figure
 
-__all__ = ["atomic_path", "atomic_write_text", "atomic_write_bytes", "read_small_text", "TextFileError", "encode_gif"]
+__all__ = ["atomic_path", "atomic_write_text", "atomic_write_bytes", "read_small_text", "TextFileError", "encode_gif", "encode_png", "figure_png"]
 
 
 @contextmanager
@@ -147,3 +148,27 @@ def encode_gif(frames: np.ndarray, fps: float) -> bytes:
     import imageio.v3 as iio
 
     return iio.imwrite("<bytes>", frames, extension=".gif", duration=1000 / fps, loop=0)
+
+
+def encode_png(image: np.ndarray) -> bytes:
+    """``image [H, W, 3]`` (or ``[H, W]``) uint8 as PNG bytes: rac's one image encoder."""
+    import numpy as np
+
+    image = np.asarray(image)
+    if image.dtype != np.uint8 or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
+        raise ValueError(f"a PNG is encoded from [H, W, 3] or [H, W] uint8, got {list(image.shape)} {image.dtype}")
+    import imageio.v3 as iio
+
+    return iio.imwrite("<bytes>", image, extension=".png")
+
+
+def figure_png(figure: Figure) -> bytes:
+    """A matplotlib figure as PNG bytes at dpi 100, rendered off-screen.
+
+    ``backend="agg"`` renders without switching pyplot's backend, which would close every open
+    figure (the caller's included)."""
+    import io
+
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=100, backend="agg")
+    return buffer.getvalue()

@@ -91,3 +91,17 @@ def test_a_killed_holder_leaves_a_lock_that_blocks_nothing(tmp_path: Path) -> No
     with folder_lock(tmp_path, "collection") as lock:
         assert f'"pid": {os.getpid()}' in lock.read_text()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_encode_png_round_trips_and_names_bad_images() -> None:
+    import imageio.v3 as iio
+    import numpy as np
+
+    from rac_core.io import encode_png
+
+    image = np.random.default_rng(0).integers(0, 256, (5, 7, 3), dtype=np.uint8)
+    assert np.array_equal(iio.imread(encode_png(image), extension=".png"), image)
+    with pytest.raises(ValueError, match=r"\[5, 7, 3\] float64"):
+        encode_png(image.astype(np.float64))
+    with pytest.raises(ValueError, match=r"\[5, 7, 4\]"):
+        encode_png(np.zeros((5, 7, 4), np.uint8))

@@ -32,7 +32,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from rac_core.config import CameraConfig, CameraList, ConfigError, load_config
-from rac_core.io import atomic_write_bytes, atomic_write_text
+from rac_core.io import atomic_write_bytes, atomic_write_text, figure_png
 from rac_core.validation import Device, PositiveFinite, Seed, load_model_file, quote
 
 __all__ = ["CostIsolationConfig", "check_controllers", "controller_config", "load_study_config", "run_cost_isolation", "write_report"]
@@ -369,11 +369,7 @@ def plot_final_distances(per_cost: dict[str, Any], threshold: float):
 
 
 def _save_png(figure, path: Path) -> None:
-    import io
-
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=100)
-    atomic_write_bytes(path, buffer.getvalue())
+    atomic_write_bytes(path, figure_png(figure))
 
 
 def _lift_text(lift_bound: float) -> str:

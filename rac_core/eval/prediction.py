@@ -12,7 +12,6 @@ separately. Outputs in ``out_dir``::
 
 from __future__ import annotations
 
-import io
 import json
 import math
 from dataclasses import dataclass, field
@@ -24,7 +23,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from rac_core.eval.metrics import METRICS, prediction_metrics
 from rac_core.images import to_model, to_uint8
-from rac_core.io import atomic_write_bytes, atomic_write_text
+from rac_core.io import atomic_write_bytes, atomic_write_text, encode_png
 from rac_core.training.data import inspect_sample
 from rac_core.training.visuals import image_grid, mask_frames
 
@@ -211,8 +210,4 @@ def _grid_rows(images: torch.Tensor, masks: torch.Tensor, count: int) -> list[li
 
 
 def _write_png(path: Path, grid: torch.Tensor) -> None:
-    import imageio.v3 as iio
-
-    buffer = io.BytesIO()
-    iio.imwrite(buffer, to_uint8(grid).numpy(), extension=".png")
-    atomic_write_bytes(path, buffer.getvalue())
+    atomic_write_bytes(path, encode_png(to_uint8(grid).numpy()))

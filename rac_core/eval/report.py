@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rac_core.io import atomic_write_bytes, atomic_write_text, encode_gif
+from rac_core.io import atomic_write_bytes, atomic_write_text, encode_gif, encode_png, figure_png
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -104,12 +104,6 @@ def image_grid(
         y, x = (height + pad) * (i // columns), (width + pad) * (i % columns)
         grid[y : y + height, x : x + width] = image
     return grid
-
-
-def _png(image: np.ndarray) -> bytes:
-    import imageio.v3 as iio
-
-    return iio.imwrite("<bytes>", image, extension=".png")
 
 
 def _md_text(text: object) -> str:
@@ -193,7 +187,7 @@ class Report:
         self, image: np.ndarray, name: str, caption: str | None = None, scale: int = 1
     ) -> None:
         """A PNG of ``image`` [H, W, 3] uint8, upscaled by ``scale`` (nearest neighbour)."""
-        data = _png(upscale(_check_image(image, "image"), scale))
+        data = encode_png(upscale(_check_image(image, "image"), scale))
         self._add_figure(self._filename(name, ".png"), data, caption)
 
     def gif(
@@ -211,17 +205,11 @@ class Report:
 
     def figure(self, fig: Figure, name: str, caption: str | None = None) -> None:
         """A matplotlib figure as a PNG at dpi 100; the figure is closed afterwards."""
-        import io
-
         import matplotlib.pyplot as plt
 
-        filename = self._filename(name, ".png")
-        buffer = io.BytesIO()
-        # backend="agg" renders off-screen without switching pyplot's backend, which would close
-        # every open figure (the caller's included).
-        fig.savefig(buffer, format="png", dpi=100, backend="agg")
+        data = figure_png(fig)
         plt.close(fig)
-        self._add_figure(filename, buffer.getvalue(), caption)
+        self._add_figure(self._filename(name, ".png"), data, caption)
 
     def gallery(
         self, items: Sequence[tuple[np.ndarray, str]], name: str, scale: int = 1
@@ -241,7 +229,7 @@ class Report:
         captions = [caption for _, caption in items]
         pairs = list(zip(filenames, captions, strict=True))
         for filename, image in zip(filenames, images, strict=True):
-            self._assets[filename] = _png(image)
+            self._assets[filename] = encode_png(image)
         links = [f"![{_md_text(c)}](assets/{f})" for f, c in pairs]
         self._md.append(_md_table([_md_text(c) for c in captions], [links]))
         figures = "".join(self._figure_html(f, c) for f, c in pairs)

@@ -28,10 +28,10 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from rac_core.io import atomic_write_bytes  # noqa: E402
+from rac_core.io import atomic_write_bytes, encode_png  # noqa: E402
 from rac_core.sim.scene import FRONT_VIEW, SIDE_VIEW, SceneConfig  # noqa: E402
 
-__all__ = ["ViewReport", "default_scene", "encode_png", "overlay", "show_robot"]
+__all__ = ["ViewReport", "default_scene", "overlay", "show_robot"]
 
 TORCH_FILL = np.array([0, 220, 255], dtype=np.float64)  # RGB cyan: the torch mask
 MUJOCO_EDGE = np.array([255, 0, 200], dtype=np.uint8)  # RGB magenta: MuJoCo's mask outline
@@ -164,9 +164,4 @@ def _outline(mask: np.ndarray, width: int) -> np.ndarray:
     return mask & ~inner
 
 
-def encode_png(rgb: np.ndarray) -> bytes:
-    """PNG bytes of an ``[H, W, 3]`` uint8 RGB image."""
-    ok, buffer = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    if not ok:
-        raise ValueError(f"could not encode a PNG of shape {list(rgb.shape)}")
-    return buffer.tobytes()
+

@@ -33,25 +33,13 @@ import torch
 from torch import Tensor
 
 from rac_core.robot.spec import RobotSpec
-from rac_core.robot.urdf import load_urdf
+from rac_core.robot.urdf import load_urdf, rpy_matrix
 from rac_core.robot.variants import RobotVariant
 
 __all__ = ["Kinematics", "check_batch", "down_rotation", "rpy_matrix", "yaw_of_rotation"]
 
 _MOVABLE = ("revolute", "continuous", "prismatic")
 _SUPPORTED = (*_MOVABLE, "fixed")
-
-
-def rpy_matrix(rpy: tuple[float, float, float] | np.ndarray) -> np.ndarray:
-    """[3, 3] rotation of URDF fixed-axis roll-pitch-yaw: ``Rz(yaw) @ Ry(pitch) @ Rx(roll)``."""
-    (cr, cp, cy), (sr, sp, sy) = np.cos(rpy), np.sin(rpy)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
 
 
 def down_rotation(yaw: Tensor, r_down: Tensor) -> Tensor:

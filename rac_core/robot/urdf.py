@@ -38,7 +38,7 @@ from rac_core.robot.meshes import render_mesh
 from rac_core.robot.spec import RobotSpec, example_robot_data_dir
 from rac_core.robot.variants import RobotVariant
 
-__all__ = ["load_urdf", "mujoco_urdf", "urdf_link_names"]
+__all__ = ["load_urdf", "mujoco_urdf", "rpy_matrix", "urdf_link_names"]
 
 _ERD_PACKAGE = "package://example-robot-data/robots/"
 
@@ -219,8 +219,8 @@ def _format(values: np.ndarray) -> str:
     return " ".join(f"{v:.12g}" for v in values)
 
 
-def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
-    """URDF fixed-axis roll-pitch-yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+def rpy_matrix(rpy: tuple[float, float, float] | np.ndarray) -> np.ndarray:
+    """[3, 3] rotation of URDF fixed-axis roll-pitch-yaw: ``Rz(yaw) @ Ry(pitch) @ Rx(roll)``."""
     (cr, cp, cy), (sr, sp, sy) = np.cos(rpy), np.sin(rpy)
     return np.array(
         [
@@ -258,7 +258,7 @@ def _lengthen_link(root: ET.Element, link_name: str, factor: float) -> None:
         origin.set("xyz", _format(position + (factor - 1.0) * float(position @ direction) * direction))
         geometry = element.find("geometry")
         if geometry is not None:
-            axis = int(np.argmax(np.abs(_rpy_matrix(rpy).T @ direction)))
+            axis = int(np.argmax(np.abs(rpy_matrix(rpy).T @ direction)))
             _stretch_shape(geometry, axis, factor)
 
 

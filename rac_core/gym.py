@@ -29,7 +29,7 @@ from gymnasium import spaces
 
 from rac_core.build import build_task, registered_spec
 from rac_core.config import CameraConfig
-from rac_core.experiments.transfer import ControlSettings, PickPlaceSettings
+from rac_core.experiments.transfer_config import ControlSettings, PickPlaceSettings
 from rac_core.sim.env import EnvObservation, TabletopEnv
 from rac_core.sim.scene import SceneConfig
 from rac_core.sim.tasks import Task

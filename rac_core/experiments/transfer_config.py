@@ -1,0 +1,417 @@
+"""The transfer experiment's configuration: every section, validated against the installed kinds.
+
+:class:`TransferConfig` is what ``rac experiment transfer --config`` reads (docs/experiments.md);
+:mod:`rac_core.experiments.transfer` runs it.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from rac_core.config import validate_component
+from rac_core.registry import Registry
+from rac_core.training.trainer import MAX_BATCH_SIZE, MAX_STEPS, TrainConfig
+from rac_core.validation import Device, Finite, PositiveFinite, Seed, quote, validation_problems
+
+__all__ = [
+    "CollectSettings",
+    "TrainSettings",
+    "ControllerChoice",
+    "ControlSettings",
+    "VariantColumn",
+    "FinetuneSettings",
+    "PickPlaceSettings",
+    "TransferConfig",
+    "MODEL_LABELS",
+    "COST_LABELS",
+]
+
+MODEL_LABELS = {"ra": "RA", "vf": "VF", "vf_state": "VF+State", "simulator": "Simulator"}
+COST_LABELS = {"ra": "RA", "pixel": "Pixel"}
+# Bounds far above any real run, below what would exhaust memory or disk.
+MAX_EPISODES = 100_000  # collected episodes per robot
+MAX_CONTROL_EPISODES = 10_000
+MAX_LENGTH = 1000  # frames per collected episode
+MAX_ACTIONS = 100  # actions per control episode
+MAX_WORKERS = 256
+MAX_SAMPLES = 100  # sampled futures per prediction
+
+
+class _Settings(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class CollectSettings(_Settings):
+    """Random-policy data.
+
+    Attributes:
+        episodes: training episodes per robot, at most 100 000.
+        eval_episodes: held-out episodes per evaluated robot (never trained on), at most 10 000.
+        length: frames per episode, 7 to 1000.
+        workers: collection processes, at most 256.
+    """
+
+    episodes: int = Field(600, ge=1, le=MAX_EPISODES)
+    eval_episodes: int = Field(20, ge=1, le=MAX_CONTROL_EPISODES)
+    length: int = Field(30, ge=7, le=MAX_LENGTH)
+    workers: int = Field(2, ge=1, le=MAX_WORKERS)
+
+
+class TrainSettings(_Settings):
+    """World-model training (see :class:`rac_core.training.TrainConfig` for every field).
+
+    The defaults fit a 2-core CPU: the ``cpu`` preset, a higher learning rate than the paper's
+    3e-4 and a scheduled-sampling constant in the hundreds so multi-step training starts within
+    a few thousand steps (the paper's k = 4000 suits its 150k-step runs). Occluder augmentation
+    (:mod:`rac_core.training.augment`) is off: it raised the zero-shot Franka world PSNR of a
+    3000-step SO-101 RA model by 0.55 dB but lowered its Franka push success (2/6 against 5/6).
+
+    Attributes:
+        preset: ``cpu`` or ``paper``.
+        steps: optimizer steps per model, at most 10 000 000.
+        batch_size: samples per step, at most 4096.
+        lr: Adam learning rate (finite, positive).
+        schedule_k: scheduled-sampling constant (finite, positive).
+        occluder_probability: share of sequences with random occluders added to the robot masks
+            (``ra`` only; 0 trains as in the paper).
+        device: ``cpu`` or ``cuda`` (any torch device string).
+        extra: any further :class:`~rac_core.training.TrainConfig` fields, validated as such.
+    """
+
+    preset: Literal["cpu", "paper"] = "cpu"
+    steps: int = Field(3000, ge=1, le=MAX_STEPS)
+    batch_size: int = Field(16, ge=1, le=MAX_BATCH_SIZE)
+    lr: PositiveFinite = 1e-3
+    schedule_k: PositiveFinite = 300.0
+    occluder_probability: float = Field(0.0, ge=0.0, le=1.0)
+    device: Device = "cpu"
+    extra: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("extra")
+    @classmethod
+    def _training_fields(cls, extra: dict[str, Any]) -> dict[str, Any]:
+        try:
+            TrainConfig.model_validate(extra)  # the other fields at their defaults: each extra field checked
+        except ValidationError as exc:
+            raise ValueError("; ".join(f"{path}: {message}" for path, message in validation_problems(exc))) from None
+        return extra
+
+
+class ControllerChoice(_Settings):
+    """One controller: a world model trained on the source robot(s) and a planning cost.
+
+    Attributes:
+        world_model: ``ra``, ``vf``, ``vf_state`` (trained here) or ``simulator`` (ground truth).
+        cost: cost kind, ``ra`` (world pixels only) or ``pixel``.
+        pretraining: plan with the model trained on this ``mixes`` entry instead of the source
+            robots (Table 3's multi-robot pretraining), e.g. ``[so101, ur5]``.
+        finetuned: plan with the source model fine-tuned on the controlled robot (``finetune``).
+    """
+
+    world_model: str
+    cost: str
+    pretraining: list[str] | None = None
+    finetuned: bool = False
+
+    @property
+    def label(self) -> str:
+        """``<model>/<cost>``, e.g. ``RA/RA``; pretrained and fine-tuned models add their training."""
+        model = MODEL_LABELS.get(self.world_model, self.world_model)
+        if self.pretraining:
+            model += f" ({'+'.join(self.pretraining)})"
+        if self.finetuned:
+            model += " (fine-tuned)"
+        return f"{model}/{COST_LABELS.get(self.cost, self.cost)}"
+
+    @property
+    def stage_model(self) -> str:
+        """The world-model part of the control stage's name, e.g. ``ra``, ``ra@so101+ur5``, ``ra+ft``."""
+        return self.world_model + (f"@{'+'.join(self.pretraining)}" if self.pretraining else "") + ("+ft" if self.finetuned else "")
+
+
+def _default_controllers() -> list[ControllerChoice]:
+    return [ControllerChoice(world_model="ra", cost="ra"), ControllerChoice(world_model="vf_state", cost="pixel")]
+
+
+def _default_planner() -> dict[str, Any]:
+    # The paper's zero-shot Franka budget: 100 sequences of 5 actions, top 10, 3 iterations.
+    return {"kind": "cem", "samples": 100, "elites": 10, "iterations": 3, "horizon": 5}
+
+
+def _default_pick_place_planner() -> dict[str, Any]:
+    # The same budget; the elites' mean is a candidate too (iCEM's keep_best): a grasp needs the
+    # hand within 5 mm of the block, which the best of 100 samples misses on some instances.
+    return {**_default_planner(), "keep_best": True}
+
+
+class ControlSettings(_Settings):
+    """Zero-shot control on the target robots.
+
+    Attributes:
+        task: ``push``.
+        episodes: episodes per controller and robot (instances ``seed``, ``seed + 1``, ...), at
+            most 10 000.
+        steps: actions per episode (the paper's push: 10), at most 100.
+        controllers: the controllers compared.
+        planner: planner config (any installed planner kind and its fields).
+        action_low, action_high: bounds of one (dx, dy) action, metres (finite, low <= high).
+        gifs: write a GIF per episode.
+        robots: the targets controlled (default: every target).
+    """
+
+    task: str = "push"
+    episodes: int = Field(20, ge=1, le=MAX_CONTROL_EPISODES)
+    steps: int = Field(10, ge=1, le=MAX_ACTIONS)
+    controllers: list[ControllerChoice] = Field(default_factory=_default_controllers, min_length=1)
+    planner: dict[str, Any] = Field(default_factory=_default_planner)
+    action_low: tuple[Finite, Finite] = (-0.03, -0.03)
+    action_high: tuple[Finite, Finite] = (0.03, 0.03)
+    gifs: bool = True
+    robots: list[str] | None = None
+
+    @field_validator("task")
+    @classmethod
+    def _push_only(cls, task: str) -> str:
+        if task != "push":
+            raise ValueError(f"zero-shot control runs the push task (2-D actions); got {task!r}")
+        return task
+
+    @model_validator(mode="after")
+    def _bounds(self) -> "ControlSettings":
+        _check_bounds(self.action_low, self.action_high)
+        return self
+
+
+class PickPlaceSettings(_Settings):
+    """Zero-shot pick-and-place (Table 2's pick-and-place column) with one and two views (the
+    appendix's multi-view table).
+
+    Its world models are trained on source-robot grasping episodes
+    (:class:`~rac_core.sim.pick_place_data.PickPlaceEpisodes`) with 5-D actions (dx, dy, dz, dyaw,
+    gripper), seen from the main and, when ``views`` asks for two, the side camera. A world model
+    folds the views into its batch, so one model trained on both views' sequences serves the
+    1-view and the 2-view controllers: the table isolates what the second view adds at planning
+    time. The task is :class:`~rac_core.sim.tasks.PickPlaceTask` with its defaults: three goals
+    (pick, lift, place), 5 actions each, success within 2.5 cm of the place goal.
+
+    Attributes:
+        episodes: grasping training episodes per source robot.
+        length: frames per training episode.
+        control_episodes: episodes per controller, robot and view count (instances ``seed``, ``seed + 1``, ...).
+        views: the view counts compared: 1 (main view) and/or 2 (main + side view).
+        controllers: the controllers compared.
+        ee_weight: lambda of the ``ra`` cost's end-effector term, sized so that it and the image
+            term weigh about the same, as in the paper (measured: the image term spreads 0.02-0.12
+            times as much as the end-effector distance in metres; docs/experiments.md). The
+            ``pixel`` cost has no such term.
+        yaw_weight, gripper_weight: the ``ra`` cost's yaw and gripper terms (metres per radian,
+            metres per wrong gripper command; see :class:`rac_cost_ra.RobotAwareCostConfig`): the
+            fingers turned to the block's faces, each goal's gripper command met.
+        planner: planner config.
+        action_low, action_high: bounds of one (dx, dy, dz, dyaw, gripper) action.
+        binary_gripper: round the planned gripper command to open / closed, as in the grasping
+            data (see :class:`rac_core.config.ActionSpaceConfig`).
+        gripper_at_deadline: the gripper changes only on a goal's last action, with the hand
+            still (see :class:`rac_core.config.ActionSpaceConfig`); for every controller alike.
+        robots: the targets controlled (default: every target).
+        gifs: write a GIF per episode.
+    """
+
+    episodes: int = Field(300, ge=1, le=MAX_EPISODES)
+    length: int = Field(30, ge=7, le=MAX_LENGTH)
+    control_episodes: int = Field(10, ge=1, le=MAX_CONTROL_EPISODES)
+    views: list[int] = Field(default_factory=lambda: [1, 2], min_length=1)
+    controllers: list[ControllerChoice] = Field(default_factory=_default_controllers, min_length=1)
+    ee_weight: float = Field(0.05, ge=0.0, allow_inf_nan=False)
+    yaw_weight: float = Field(0.05, ge=0.0, allow_inf_nan=False)
+    gripper_weight: float = Field(0.1, ge=0.0, allow_inf_nan=False)
+    planner: dict[str, Any] = Field(default_factory=_default_pick_place_planner)
+    action_low: tuple[Finite, Finite, Finite, Finite, Finite] = (-0.03, -0.03, -0.03, -0.4, 0.0)
+    action_high: tuple[Finite, Finite, Finite, Finite, Finite] = (0.03, 0.03, 0.03, 0.4, 1.0)
+    binary_gripper: bool = True
+    gripper_at_deadline: bool = True
+    robots: list[str] | None = None
+    gifs: bool = True
+
+    @field_validator("views")
+    @classmethod
+    def _one_or_two(cls, views: list[int]) -> list[int]:
+        if not set(views) <= {1, 2}:
+            raise ValueError(f"views are 1 (main camera) or 2 (main + side camera), got {quote(views)}")
+        return sorted(set(views))
+
+    @model_validator(mode="after")
+    def _bounds(self) -> "PickPlaceSettings":
+        _check_bounds(self.action_low, self.action_high)
+        return self
+
+    @property
+    def kinds(self) -> list[str]:
+        """The learned world-model kinds the controllers use."""
+        return list(dict.fromkeys(c.world_model for c in self.controllers if c.world_model != "simulator"))
+
+
+class VariantColumn(_Settings):
+    """An extra evaluation dataset: a robot with a colour or link-length change.
+
+    Attributes:
+        name: column name, e.g. ``so101-colour``.
+        robot: robot kind.
+        variant: variant fields (``colour``, ``link_scale``, see :class:`rac_core.robot.arm.VariantConfig`).
+    """
+
+    name: str = Field(pattern=r"^[A-Za-z0-9_.+-]+$")
+    robot: str
+    variant: dict[str, Any]
+
+
+class FinetuneSettings(_Settings):
+    """Few-shot transfer: fine-tune each source model on a few target-robot episodes.
+
+    Attributes:
+        episodes: target-robot training episodes, at most 100 000.
+        steps: fine-tuning steps (lr 1e-4, batch 10 as in the paper), at most 10 000 000.
+        robots: the targets fine-tuned on (default: every target).
+    """
+
+    episodes: int = Field(200, ge=1, le=MAX_EPISODES)
+    steps: int = Field(1000, ge=1, le=MAX_STEPS)
+    robots: list[str] | None = None
+
+
+class TransferConfig(_Settings):
+    """The whole experiment.
+
+    Validation also checks the sections against the installed kinds: every robot, the planners and
+    the costs, so that a misspelt kind fails here rather than after hours of training.
+
+    Attributes:
+        seed: seeds collection, training, planning and the task instances (0 to 2**32 - 1).
+        source: robots whose data train the world models.
+        targets: robots the models transfer to zero-shot (evaluation data and control only).
+        models: world-model kinds trained on the source data.
+        collect, train: data and training settings.
+        samples: best of K sampled futures in the prediction table, at most 100.
+        variants: extra evaluation columns with changed robots.
+        mixes: multi-robot pretraining sets, e.g. ``[[so101, ur5]]``; each trains every model kind.
+        finetune: few-shot fine-tuning on each target (None: skip).
+        control: zero-shot control (None: prediction only).
+        pick_place: zero-shot pick-and-place with its own 5-D world models (None: skip).
+    """
+
+    seed: Seed = 0
+    source: list[str] = Field(default_factory=lambda: ["so101"], min_length=1)
+    targets: list[str] = Field(default_factory=lambda: ["franka"])
+    models: list[str] = Field(default_factory=lambda: ["ra", "vf_state"], min_length=1)
+    collect: CollectSettings = Field(default_factory=CollectSettings)
+    train: TrainSettings = Field(default_factory=TrainSettings)
+    samples: int = Field(3, ge=1, le=MAX_SAMPLES)
+    variants: list[VariantColumn] = Field(default_factory=list)
+    mixes: list[list[str]] = Field(default_factory=list)
+    finetune: FinetuneSettings | None = None
+    control: ControlSettings | None = Field(default_factory=ControlSettings)
+    pick_place: PickPlaceSettings | None = None
+
+    @field_validator("models")
+    @classmethod
+    def _known_models(cls, models: list[str]) -> list[str]:
+        unknown = sorted(set(models) - {"ra", "vf", "vf_state"})
+        if unknown:
+            raise ValueError(f"models must be among ra, vf, vf_state; got {unknown}")
+        return models
+
+    @model_validator(mode="after")
+    def _controllers_use_trained_models(self) -> "TransferConfig":
+        sections = {"control": self.control, "finetune": self.finetune, "pick_place": self.pick_place}
+        for name, section in sections.items():
+            extra = sorted(set((section.robots if section else None) or []) - set(self.targets))
+            if extra:
+                raise ValueError(f"{name}.robots {extra} are not among the targets {self.targets}")
+        for name in ("control", "pick_place"):
+            section = sections[name]
+            if section is not None:
+                missing = sorted({c.world_model for c in section.controllers} - set(self.models) - {"simulator"})
+                if missing:
+                    raise ValueError(f"{name} uses world models {missing} that are not in models {self.models}")
+        for choice in self.control.controllers if self.control else []:
+            if choice.pretraining and choice.pretraining not in self.mixes:
+                raise ValueError(f"control: controller {choice.label} is pretrained on {choice.pretraining}, which is not among the mixes {self.mixes}")
+            if choice.finetuned and self.finetune is None:
+                raise ValueError(f"control: controller {choice.label} is fine-tuned but there is no finetune section")
+            if choice.finetuned and self.finetune is not None:
+                unfitted = sorted(set(self.control.robots or self.targets) - set(self.finetune.robots or self.targets))
+                if unfitted:
+                    raise ValueError(f"control: controller {choice.label} runs on {unfitted}, which finetune.robots does not fine-tune on")
+            if choice.pretraining and choice.finetuned:
+                raise ValueError(f"control: controller {choice.label}: fine-tuning starts from the source model; choose pretraining or finetuned")
+            if (choice.pretraining or choice.finetuned) and choice.world_model == "simulator":
+                raise ValueError("control: the simulator world model is not trained; pretraining and finetuned do not apply")
+        for choice in self.pick_place.controllers if self.pick_place else []:
+            if choice.pretraining or choice.finetuned:
+                raise ValueError(f"pick_place: controller {choice.label}: pick-and-place models are trained on the source robots only")
+        return self
+
+    @model_validator(mode="after")
+    def _kinds_are_installed(self) -> "TransferConfig":
+        from rac_core.plugins import get_registry
+
+        problems = _kind_problems(self, get_registry())
+        if problems:
+            raise ValueError("; ".join(f"{path}: {message}" for path, message in problems))
+        return self
+
+
+def _kind_problems(config: TransferConfig, registry: Registry) -> list[tuple[str, str]]:
+    """``(field path, message)`` for every robot, variant, planner and cost of ``config`` that the
+    installed kinds cannot build."""
+    robots = {"source": config.source, "targets": config.targets, **{f"mixes.{i}": mix for i, mix in enumerate(config.mixes)}}
+    problems = []
+    for path, names in robots.items():
+        for name in dict.fromkeys(names):
+            problems += _kind_only(validate_component("robot", {"kind": name}, registry, prefix=path)[1])
+    for i, column in enumerate(config.variants):
+        found = validate_component("robot", {"kind": column.robot, "variant": column.variant}, registry, prefix=f"variants.{i}")[1]
+        problems += [(path.replace(f"variants.{i}.kind", f"variants.{i}.robot"), message) for path, message in found]
+    for name in ("control", "pick_place"):
+        section = getattr(config, name)
+        if section is None:
+            continue
+        problems += validate_component("planner", section.planner, registry, prefix=f"{name}.planner")[1]
+        for i, choice in enumerate(section.controllers):
+            problems += _kind_only(validate_component("cost", {"kind": choice.cost}, registry, prefix=f"{name}.controllers.{i}.cost")[1])
+    if config.pick_place is not None:
+        problems += _grasp_problems(config, registry)
+    return problems
+
+
+def _grasp_problems(config: TransferConfig, registry: Registry) -> list[tuple[str, str]]:
+    """Robots of the ``pick_place`` section (the source robots it collects on, the robots it
+    controls) that have no gripper."""
+    from rac_core.build import registered_spec
+    from rac_core.sim.grasp import GripperError, require_gripper
+
+    pick_place = config.pick_place
+    assert pick_place is not None
+    roles = {"source": config.source, "pick_place.robots": pick_place.robots or config.targets}
+    problems = []
+    for path, names in roles.items():
+        for name in dict.fromkeys(names):
+            if not validate_component("robot", {"kind": name}, registry)[1]:
+                try:
+                    require_gripper(registered_spec(name, registry=registry)[0])
+                except GripperError as exc:
+                    problems.append((path, str(exc)))
+    return problems
+
+
+def _kind_only(problems: list[tuple[str, str]]) -> list[tuple[str, str]]:
+    """Problems of a section given by its kind alone, named by the field that holds the kind."""
+    return [(path.removesuffix(".kind"), message) for path, message in problems]
+
+
+def _check_bounds(low: tuple[float, ...], high: tuple[float, ...]) -> None:
+    bad = [i for i, (lo, hi) in enumerate(zip(low, high)) if not lo <= hi]
+    if bad:
+        raise ValueError(f"action_low must not exceed action_high, but does on dimension(s) {bad}: {low} > {high}")

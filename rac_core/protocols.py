@@ -14,14 +14,16 @@ Pushing uses the first two entries (A = 2) at a fixed height.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Protocol, runtime_checkable
+from typing import Callable, Protocol, runtime_checkable
 
+import numpy as np
 import torch
 
 from rac_core.camera import Camera
 
 __all__ = [
     "RobotState",
+    "SimState",
     "Observation",
     "Goal",
     "RobotRollout",
@@ -59,6 +61,20 @@ class RobotState:
     gripper: torch.Tensor
 
 
+@dataclass(frozen=True)
+class SimState:
+    """A full simulator state to restore later (rac's MuJoCo tabletop takes and restores it).
+
+    Attributes:
+        physics: MuJoCo's ``mjSTATE_INTEGRATION`` vector: time, positions, velocities, actuator
+            commands and the solver's warm start, everything the next physics step reads.
+        gripper: the gripper command in [0, 1].
+    """
+
+    physics: np.ndarray
+    gripper: float
+
+
 @dataclass
 class Observation:
     """What the controller sees at one time step.
@@ -69,16 +85,15 @@ class Observation:
         depth: optional [V, H, W] float metres (camera z), used to refine robot masks.
         robot_masks: optional [V, H, W] bool robot pixels; the controller renders them from the
             robot state when absent.
-        sim_state: the simulator state the observation was taken in, when it comes from rac's
-            MuJoCo tabletop (:class:`rac_core.sim.env.SimState`); only the ground-truth
-            ``simulator`` world model reads it.
+        sim_state: the simulator state the observation was taken in, beside it when it comes
+            from rac's MuJoCo tabletop; only the ground-truth ``simulator`` world model reads it.
     """
 
     images: torch.Tensor
     robot_state: RobotState
     depth: torch.Tensor | None = None
     robot_masks: torch.Tensor | None = None
-    sim_state: Any | None = None
+    sim_state: SimState | None = None
 
 
 @dataclass

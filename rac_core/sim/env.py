@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from mujoco import batch as mj_batch  # noqa: E402
 
-from rac_core.protocols import Observation, RobotState  # noqa: E402
+from rac_core.protocols import Observation, RobotState, SimState  # noqa: E402
 from rac_core.robot.kinematics import Kinematics  # noqa: E402
 from rac_core.robot.spec import RobotSpec  # noqa: E402
 from rac_core.robot.variants import RobotVariant  # noqa: E402
@@ -74,20 +74,6 @@ class EnvObservation:
         )
         depth = None if self.depth is None else torch.from_numpy(self.depth)
         return Observation(images=torch.from_numpy(self.images), robot_state=state, depth=depth, sim_state=self.sim_state)
-
-
-@dataclass(frozen=True)
-class SimState:
-    """A full simulator state to restore later.
-
-    Attributes:
-        physics: MuJoCo's ``mjSTATE_INTEGRATION`` vector: time, positions, velocities, actuator
-            commands and the solver's warm start, everything the next physics step reads.
-        gripper: the gripper command in [0, 1].
-    """
-
-    physics: np.ndarray
-    gripper: float
 
 
 @dataclass(frozen=True)

@@ -43,6 +43,9 @@ A JSON object with ``name`` (string), ``width`` and ``height`` (positive integer
      "K": [[615.0, 0.0, 319.5], [0.0, 615.0, 239.5], [0.0, 0.0, 1.0]],
      "world_to_camera": [[...], [...], [...], [0.0, 0.0, 0.0, 1.0]],
      "metadata": {"rmse_px": 0.8}}
+
+Why one module: the camera model, its JSON file and its MuJoCo counterpart implement the conventions
+above and are tested against each other.
 """
 
 from __future__ import annotations

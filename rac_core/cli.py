@@ -1,4 +1,8 @@
-"""The ``rac`` command: a thin layer over library functions."""
+"""The ``rac`` command: a thin layer over library functions.
+
+Why one module: every command is a thin typer wrapper (options, messages, exit codes) over a library
+function; one file keeps the whole command surface that docs/cli.md mirrors in one place.
+"""
 
 from __future__ import annotations
 

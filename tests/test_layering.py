@@ -136,3 +136,13 @@ def test_the_reader_sees_deferred_imports(source: str, expected: str, tmp_path: 
     path.write_text(f"def later():\n    {source}\n")
     monkeypatch.setitem(MODULES, module, path)
     assert expected in _imports(module)
+
+
+def test_a_long_module_says_why_it_is_one() -> None:
+    """Over 400 lines, a module's docstring gives the reason it is not split (``Why one module:``)."""
+    long = [
+        f"{path.relative_to(ROOT.parent)} ({lines} lines)"
+        for path in MODULES.values()
+        if (lines := len(path.read_text().splitlines())) > 400 and "Why one module:" not in (ast.get_docstring(ast.parse(path.read_text())) or "")
+    ]
+    assert not long, "modules over 400 lines without 'Why one module:' in their docstring: " + ", ".join(long)

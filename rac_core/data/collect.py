@@ -3,6 +3,9 @@
 Global episode ``i`` of a collection has seed :func:`episode_seed` ``(seed, i)`` and lives in shard
 ``i // episodes_per_shard``, named :func:`shard_name`; so a collection's files depend only on
 (make_episode, episodes, episodes_per_shard, seed), whatever the number of workers or machines.
+
+Why one module: the seed and shard layout, the worker pool, interruption and resume are one
+protocol: the guarantees above hold only together.
 """
 
 from __future__ import annotations

@@ -24,6 +24,9 @@ Layout (schema version 1), E episodes with F frames in total (frames of episode 
 
 Every dataset is chunked along frames, compressed and checksummed (fletcher32), so a window of a few
 frames of one view reads a few small chunks and a damaged chunk fails loudly instead of returning garbage.
+
+Why one module: the writer, the reader and the verifier are the sides of the one layout above and
+must change together.
 """
 
 from __future__ import annotations

@@ -2,6 +2,9 @@
 
 :class:`TransferConfig` is what ``rac experiment transfer --config`` reads (docs/experiments.md);
 :mod:`rac_core.experiments.transfer` runs it.
+
+Why one module: the sections are validated against each other (controllers name trained models,
+robots must be targets), so they live beside the TransferConfig that checks them.
 """
 
 from __future__ import annotations

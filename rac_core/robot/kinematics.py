@@ -20,6 +20,9 @@ Orientation convention: "gripper pointing down with yaw psi" is the rotation
 The shipped robots choose ``R_down`` so that the tool's approach axis points to -z and, at yaw 0, the
 gripper closes along world x (the direction the robots face): Panda fingers (tool y) and the SO-101
 jaw (tool x) alike; for the gripperless UR5, yaw 0 puts the flange x axis along world -y.
+
+Why one module: both evaluators share the parsed kinematic tree and the spec's placement in the
+world frame.
 """
 
 from __future__ import annotations

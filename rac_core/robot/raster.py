@@ -28,6 +28,9 @@ each covered sample gets the depth of the nearest triangle there.
 
 Coordinates are *sample coordinates*: sample (row r, column c) has its centre at (u, v) = (c, r), and a
 point with homogeneous sample coordinates (x, y, w) is at (x / w, y / w), w being its camera depth.
+
+Why one module: edge set-up, scan-line coverage counting and the cache of simplified meshes are one
+algorithm over shared tensors, with the invariants described above.
 """
 
 from __future__ import annotations

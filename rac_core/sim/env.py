@@ -9,6 +9,9 @@ Then every camera is rendered (:class:`rac_core.sim.render.SceneRenderer`).
 :meth:`TabletopEnv.simulate` runs B candidate joint-target sequences from one saved state with the
 same commands, on a thread pool, and renders their outcomes: the simulator as a ground-truth
 dynamics model for planning. Everything is deterministic.
+
+Why one module: stepping, observing, saving and restoring the state and simulating candidates in
+batches share one MuJoCo model, its data and its state layout.
 """
 
 from __future__ import annotations

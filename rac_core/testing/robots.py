@@ -9,6 +9,9 @@ A robot plugin's test module::
         expected_dof = 7
 
 References: pinocchio (kinematics, from the same URDF) and MuJoCo (the simulator's data masks, physics).
+
+Why one module: a plugin author subclasses one contract class; its checks and the independent
+references they compare against stay with it.
 """
 
 from __future__ import annotations

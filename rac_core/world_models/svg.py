@@ -28,6 +28,9 @@ correct it. The encoder still reads the frame with its robot pixels zeroed.
 The posterior encodes the *target* frame t+1 (SVG's q(z_t | x_1..t)); the target's encoder input
 uses its own mask in both mask slots, since the mask after it is not known at the last step.
 Training samples z from the posterior; rollouts use the prior, its mean when deterministic.
+
+Why one module: the spec, encoder, decoder, recurrent cells and the rollout share the shape
+conventions above and change together; apart, each part would import all the others.
 """
 
 from __future__ import annotations

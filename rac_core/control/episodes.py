@@ -16,6 +16,7 @@ import numpy as np
 from rac_core.control.controller import Controller
 from rac_core.control.frames import EpisodeFrames, episode_gif_frames, load_frames, save_frames, write_gif
 from rac_core.io import atomic_write_text
+from rac_core.resume import claim_folder
 from rac_core.robot.arm import SimulatedRobot
 from rac_core.sim.env import TabletopEnv
 from rac_core.sim.scene import SceneConfig
@@ -155,11 +156,19 @@ def run_episodes(
 ) -> list[EpisodeResult]:
     """Run ``episodes`` episodes on instances ``seed, seed + 1, ...``; with ``out``, write
     ``out/episode-<seed>.json`` (+ ``.gif`` and the frames as ``.npz``) per episode and ``out/summary.json``, and skip
-    episodes already written there."""
+    episodes already written there.
+
+    Raises:
+        ResumeError: ``out`` holds episodes of another task, controller config or first seed
+            (:func:`rac_core.resume.claim_folder`; the episode count may change).
+    """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {episodes}")
+    if out is not None:
+        settings = {"task": task.name, "steps": task.steps, "seed": seed, "controller": controller.config.model_dump(mode="json") if controller.config else None}
+        claim_folder(out, settings, "episodes")
     results: list[EpisodeResult] = []
     columns = (TextColumn("{task.description}", markup=False), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
     with Progress(*columns, disable=not progress, transient=False) as bar:

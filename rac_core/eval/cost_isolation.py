@@ -34,6 +34,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from rac_core.config import CameraConfig, CameraList, ConfigError, load_config
 from rac_core.eval.cost_isolation_report import coverage_summary, object_moved, plot_final_distances, robot_coverage, save_png, write_report
 from rac_core.io import atomic_write_text
+from rac_core.resume import claim_folder
 from rac_core.validation import Device, PositiveFinite, Seed, load_model_file, quote
 
 __all__ = ["CostIsolationConfig", "check_controllers", "controller_config", "load_study_config", "run_cost_isolation"]
@@ -208,22 +209,7 @@ def _check_resumable(config: CostIsolationConfig, out: Path) -> None:
     The episode count may change, and costs may be added (each has its own folder); a cost whose
     settings changed under the same name, or any shared setting that changed, is refused.
     """
-    path = out / "study.json"
-    current = config.model_dump(mode="json", exclude={"episodes", "gifs", "threads"})
-    if path.is_file():
-        previous = json.loads(path.read_text())
-        for key in ("gifs", "threads"):  # compared by study folders written before they were exempt
-            previous.pop(key, None)
-        costs, previous_costs = current.pop("costs"), previous.pop("costs", {})
-        changed = sorted(k for k in set(current) | set(previous) if current.get(k) != previous.get(k))
-        changed += sorted(f"costs.{name}" for name in costs if name in previous_costs and costs[name] != previous_costs[name])
-        if changed:
-            raise ValueError(
-                f"{out} holds a study with other settings ({', '.join(changed)} differ); "
-                "use another --out folder or delete it"
-            )
-        current["costs"] = {**previous_costs, **costs}
-    atomic_write_text(path, json.dumps(current, indent=1))
+    claim_folder(out, config.model_dump(mode="json"), "a study", free={"episodes", "gifs", "threads"}, open_keys={"costs"}, file="study.json")
 
 
 def run_cost_isolation(config: CostIsolationConfig, out: Path, progress: bool = True) -> dict[str, Any]:

@@ -28,6 +28,7 @@ from torch.utils.data import DataLoader, Dataset
 from tqdm.auto import tqdm
 
 from rac_core.io import atomic_write_text
+from rac_core.resume import ResumeError, changed_settings
 from rac_core.threads import tick as follow_free_cores
 from rac_core.training.augment import add_occluders
 from rac_core.training.data import Batch, EpochBatchSampler, SampleInfo, mix_datasets, to_batch
@@ -241,11 +242,9 @@ class _Run:
         return spec
 
     def _check_resumable(self, resume: Checkpoint) -> None:
-        now = self.config.model_dump(mode="json")
-        changed = [k for k in now if k not in _RUN_ONLY_FIELDS and resume.config.get(k) != now[k]]
+        changed = changed_settings(resume.config, self.config.model_dump(mode="json"), free=_RUN_ONLY_FIELDS)
         if changed:
-            detail = ", ".join(f"{k}: {resume.config.get(k)!r} -> {now[k]!r}" for k in changed)
-            raise ValueError(f"{self.checkpoint_path} belongs to a run with other settings ({detail}); use another folder")
+            raise ResumeError(f"{self.checkpoint_path} belongs to a run with other settings ({'; '.join(changed)}); use another folder")
         if resume.fingerprint != self.fingerprint:
             raise ValueError(
                 f"{self.checkpoint_path} was trained on data with fingerprint {resume.fingerprint!r}, "

@@ -15,20 +15,16 @@ from pydantic import (
     field_validator,
 )
 
+from rac_core.build import build_component
 from rac_core.occlusion import fill_hidden_pixels
+from rac_core.plugins import get_registry
 from rac_core.protocols import Cost, Goal, Prediction, RobotRollout
-from rac_core.registry import BuildContext, ComponentConfig, Registry
+from rac_core.registry import BuildContext, ComponentConfig
 
 __all__ = ["MultiviewCostConfig", "MultiviewCost"]
 
 Steps = Literal["last", "all"]
 Reduce = Literal["mean", "sum"]
-
-
-def _registry() -> Registry:
-    from rac_core.plugins import get_registry  # deferred: this module is imported while plugins load
-
-    return get_registry()
 
 
 class MultiviewCostConfig(ComponentConfig):
@@ -59,7 +55,7 @@ class MultiviewCostConfig(ComponentConfig):
             raise ValueError(f"inner must be a cost config with a kind, e.g. {{kind: ra}}, got {value!r}")
         registry = (info.context or {}).get("registry")
         if registry is None:
-            registry = _registry()
+            registry = get_registry()
         kind = value["kind"]
         if kind not in registry.names("cost"):
             raise ValueError(registry.describe_unknown("cost", kind))
@@ -104,9 +100,7 @@ class MultiviewCost:
 
     @classmethod
     def from_config(cls, config: MultiviewCostConfig, context: BuildContext) -> "MultiviewCost":
-        from rac_core.build import build_component
-
-        inner = build_component("cost", config.inner, context, context.registry or _registry())
+        inner = build_component("cost", config.inner, context, get_registry() if context.registry is None else context.registry)
         return cls(inner, weights=config.weights, reduce=config.reduce, steps=config.steps)
 
     def __call__(self, prediction: Prediction, goal: Goal) -> torch.Tensor:

@@ -31,12 +31,13 @@ control:                        # Table 2: zero-shot Franka push, the same insta
   planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5}
 pick_place:                     # Table 2's pick-and-place column and the appendix's 1 vs 2 views table
   episodes: 300                 # SO-101 grasping episodes (main + side view), 5-D actions
-  robots: [franka]
-  control_episodes: 10          # Franka episodes per controller and view count, the same instances
+  robots: [franka, so101]       # zero-shot on the Franka; the SO-101 row is the paper's source-robot sanity check
+  control_episodes: 20          # episodes per controller, robot and view count, the same instances 0-19
   views: [1, 2]
   ee_weight: 0.05
   controllers:
-    - {world_model: vf_state, cost: pixel}
     - {world_model: ra, cost: ra}
+    - {world_model: vf_state, cost: pixel}
+    - {world_model: ra, cost: pixel}
     - {world_model: simulator, cost: ra}   # ground-truth dynamics: what this planning budget reaches
   planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5, keep_best: true}

@@ -218,7 +218,8 @@ class PickPlaceSettings(_Settings):
             data (see :class:`rac_core.config.ActionSpaceConfig`).
         gripper_at_deadline: the gripper changes only on a goal's last action, with the hand
             still (see :class:`rac_core.config.ActionSpaceConfig`); for every controller alike.
-        robots: the targets controlled (default: every target).
+        robots: the robots controlled (default: every target); a source robot gives the paper's
+            sanity row (the models on the robot they were trained on).
         gifs: write a GIF per episode.
     """
 
@@ -329,9 +330,11 @@ class TransferConfig(_Settings):
     def _controllers_use_trained_models(self) -> "TransferConfig":
         sections = {"control": self.control, "finetune": self.finetune, "pick_place": self.pick_place}
         for name, section in sections.items():
-            extra = sorted(set((section.robots if section else None) or []) - set(self.targets))
+            allowed = [*self.targets, *self.source] if name == "pick_place" else self.targets  # pick-and-place: the source-robot row too
+            extra = sorted(set((section.robots if section else None) or []) - set(allowed))
             if extra:
-                raise ValueError(f"{name}.robots {extra} are not among the targets {self.targets}")
+                among = f"the targets {self.targets} or the source {self.source}" if name == "pick_place" else f"the targets {self.targets}"
+                raise ValueError(f"{name}.robots {extra} are not among {among}")
         for name in ("control", "pick_place"):
             section = sections[name]
             if section is not None:

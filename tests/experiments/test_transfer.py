@@ -153,5 +153,6 @@ def test_bad_pick_place_sections_are_named() -> None:
         load_transfer_config(None, pick_place={"views": [3]})
     with pytest.raises(ValueError, match=r"pick_place uses world models \['vf'\]"):
         load_transfer_config(None, pick_place={"controllers": [{"world_model": "vf", "cost": "pixel"}]})
-    with pytest.raises(ValueError, match=r"pick_place.robots \['ur5'\] are not among the targets"):
+    with pytest.raises(ValueError, match=r"pick_place.robots \['ur5'\] are not among the targets \['franka'\] or the source \['so101'\]"):
         load_transfer_config(None, pick_place={"robots": ["ur5"]})
+    assert load_transfer_config(None, pick_place={"robots": ["franka", "so101"]}).pick_place.robots == ["franka", "so101"]  # the source row

@@ -5,12 +5,12 @@ Environment variables:
         (``builtins.simulator``, ...) or ``builtins`` for every built-in.
     RAC_PLUGINS: comma-separated plugin names to load exclusively (debugging); built-ins still load
         unless disabled.
+    A name in either that no installed plugin has is reported with a :class:`PluginSelectionWarning`
+    (and kept in :attr:`PluginHost.notices`).
 
 Built-in plugins (:data:`BUILTIN_PLUGINS`) are modules of rac-core that implement the same hooks as
 any plugin. The host loads them by module name, as it loads entry points, so it imports none of
 them itself and a built-in that fails to import is reported and skipped like any other plugin.
-    A name in either that no installed plugin has is reported with a :class:`PluginSelectionWarning`
-    (and kept in :attr:`PluginHost.notices`).
 
 A plugin that fails to import, fails pluggy's signature validation, or raises while registering is
 recorded with its error and skipped; everything it had registered is withdrawn, others keep working.

@@ -12,7 +12,8 @@ import yaml
 from rich.console import Console
 from rich.text import Text
 
-from rac_core.experiments.transfer import TransferConfig, run_transfer
+from rac_core.experiments.transfer import run_transfer
+from rac_core.experiments.transfer_config import TransferConfig
 from rac_core.experiments.transfer_report import summary_lines, write_transfer_report
 from rac_core.io import atomic_write_text
 from rac_core.validation import validate_model

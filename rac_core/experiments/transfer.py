@@ -31,33 +31,9 @@ from pydantic import BaseModel, Field
 from rich.console import Console
 
 from rac_core.experiments.stages import Stage, StageRunner
-from rac_core.experiments.transfer_config import (
-    COST_LABELS,
-    MODEL_LABELS,
-    CollectSettings,
-    ControllerChoice,
-    ControlSettings,
-    FinetuneSettings,
-    PickPlaceSettings,
-    TrainSettings,
-    TransferConfig,
-    VariantColumn,
-)
+from rac_core.experiments.transfer_config import MODEL_LABELS, ControllerChoice, TransferConfig, VariantColumn
 
-__all__ = [
-    "CollectSettings",
-    "TrainSettings",
-    "ControllerChoice",
-    "ControlSettings",
-    "VariantColumn",
-    "FinetuneSettings",
-    "PickPlaceSettings",
-    "TransferConfig",
-    "TransferResults",
-    "run_transfer",
-    "MODEL_LABELS",
-    "COST_LABELS",
-]
+__all__ = ["TransferResults", "run_transfer"]  # the config models: rac_core.experiments.transfer_config
 
 _EVAL_SEED_OFFSET = 1_000_000  # held-out episodes never share a seed with training episodes
 

@@ -17,6 +17,7 @@ from rac_core.config import validate_component
 from rac_core.registry import Registry
 from rac_core.training.trainer import MAX_BATCH_SIZE, MAX_STEPS, TrainConfig
 from rac_core.validation import Device, Finite, PositiveFinite, Seed, quote, validation_problems
+from rac_core.world_models.svg import KINDS as TRAINABLE
 
 __all__ = [
     "CollectSettings",
@@ -321,9 +322,9 @@ class TransferConfig(_Settings):
     @field_validator("models")
     @classmethod
     def _known_models(cls, models: list[str]) -> list[str]:
-        unknown = sorted(set(models) - {"ra", "vf", "vf_state"})
+        unknown = sorted(set(models) - set(TRAINABLE))
         if unknown:
-            raise ValueError(f"models must be among ra, vf, vf_state; got {unknown}")
+            raise ValueError(f"models must be among the kinds rac trains ({', '.join(TRAINABLE)}); got {unknown}")
         return models
 
     @model_validator(mode="after")

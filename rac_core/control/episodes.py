@@ -38,13 +38,15 @@ __all__ = [
     "load_frames",
 ]
 
+
 def environment_for(controller: Controller, task: Task, threads: int = 0) -> TabletopEnv:
     """The tabletop with the controller's robot (and variant) seen through the controller's cameras.
 
     Raises:
-        ValueError: the controller plans with a simulator world model built for another task's
-            scene (its saved states would restore into the wrong objects without an error), or
-            the task refuses the controller's robot (pick-and-place without a gripper).
+        ValueError: the controller plans with a simulator world model built for another task or
+            another scene than the episodes' (its saved states would restore into the wrong
+            objects without an error), or the task refuses the controller's robot (pick-and-place
+            without a gripper).
     """
     if controller.config is None:
         raise ValueError("environment_for needs a controller from rac_core.build (it reads the config's cameras)")
@@ -53,7 +55,14 @@ def environment_for(controller: Controller, task: Task, threads: int = 0) -> Tab
         raise ValueError(f"world_model.task is {model.task!r} but the episodes run the {task.name!r} task; set world_model.task: {task.name}")
     robot = _simulated(controller)
     task.check_robot(robot.spec)
-    return TabletopEnv(robot.spec, task.scene(SceneConfig(cameras=list(controller.config.cameras))), robot.variant, threads=threads)
+    env = TabletopEnv(robot.spec, task.scene(SceneConfig(cameras=list(controller.config.cameras))), robot.variant, threads=threads)
+    if isinstance(model, SimulatorWorldModel) and model.env.scene.config != env.scene.config:
+        env.close()
+        raise ValueError(
+            f"the simulator world model simulates another {task.name!r} scene than the episodes run in; give world_model.task "
+            "the episodes' task config (its fields with kind) and leave world_model.scene unset"
+        )
+    return env
 
 
 def _simulated(controller: Controller) -> SimulatedRobot:

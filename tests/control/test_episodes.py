@@ -111,6 +111,25 @@ def test_a_simulator_built_for_another_task_is_refused(tmp_path: Path) -> None:
         controller.close()
 
 
+def test_a_simulator_of_another_task_geometry_is_refused() -> None:
+    """Same task kind, other config: the simulator's scene would hold another grip force, so it is refused;
+    the simulator built from the episodes' task config is accepted."""
+    import rac_core
+    from rac_core.control.episodes import environment_for
+
+    config = yaml.safe_load((REPO / "configs" / "push_franka.yaml").read_text())
+    config["action"] = {"low": [-0.03] * 3 + [-0.4, 0.0], "high": [0.03] * 3 + [0.4, 1.0]}
+    task = build_task({"kind": "pick_place", "grip_force": 20.0})
+    for simulated, refused in (("pick_place", True), ({"kind": "pick_place", "grip_force": 20.0}, False)):
+        config["world_model"] = {"kind": "simulator", "action_dim": 5, "task": simulated}
+        with rac_core.build(config) as controller:
+            if refused:
+                with pytest.raises(ValueError, match="simulates another 'pick_place' scene than the episodes run in"):
+                    environment_for(controller, task)
+            else:
+                environment_for(controller, task).close()
+
+
 def test_exact_mcnemar_matches_the_binomial_tail() -> None:
     from rac_core.stats import exact_mcnemar
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from rac_core.eval.report import Report
 from rac_core.experiments.transfer import TransferResults
+from rac_core.stats import exact_mcnemar
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -26,6 +27,7 @@ __all__ = [
     "machine_line",
     "plot_success_rates",
     "plot_world_psnr",
+    "paired_rows",
 ]
 
 _METRIC_LABELS = {"world_psnr": "world PSNR (dB)", "world_ssim": "world SSIM", "zeroed_psnr": "PSNR, robot zeroed (paper's variant, dB)"}
@@ -67,6 +69,34 @@ def success_rows(results: TransferResults, section: str = "control") -> list[lis
 
 
 SUCCESS_HEADER = ["controller (model/cost)", "robot", "successes", "rate [95% CI]", "final distance, cm (start)", "planning s/action"]
+PAIRED_HEADER = ["robot", "task", "RA/RA vs", "instances", "both", "RA/RA only", "other only", "neither", "exact McNemar p"]
+REFERENCE = "RA/RA"  # the controller every other one is tested against, on the same instances
+
+
+def _outcomes(row: dict) -> dict[int, bool]:
+    """Instance seed -> success of every episode a control row ran (its episode JSON files)."""
+    return {int(r["seed"]): bool(r["success"]) for r in (json.loads(f.read_text()) for f in sorted(Path(row["folder"]).glob("episode-*.json")))}
+
+
+def paired_rows(rows: list[dict]) -> list[list[str]]:
+    """RA/RA against every other controller of the same robot and task (and view count), on the
+    instances both ran: the 2 x 2 counts and the exact McNemar p of the discordant pairs."""
+    out = []
+    for ref in (r for r in rows if r["controller"] == REFERENCE):
+        task = f"pick-and-place, {ref['views']} view(s)" if "views" in ref else "push"
+        first = _outcomes(ref)
+        for other in rows:
+            if other is ref or other["robot"] != ref["robot"] or other.get("views") != ref.get("views"):
+                continue
+            second = _outcomes(other)
+            seeds = sorted(set(first) & set(second))
+            both = sum(first[s] and second[s] for s in seeds)
+            only_ref = sum(first[s] and not second[s] for s in seeds)
+            only_other = sum(second[s] and not first[s] for s in seeds)
+            neither = len(seeds) - both - only_ref - only_other
+            p = exact_mcnemar(only_ref, only_other)
+            out.append([ref["robot"], task, other["controller"], str(len(seeds)), str(both), str(only_ref), str(only_other), str(neither), f"{p:.3g}"])
+    return out
 
 
 def prediction_rows(results: TransferResults, metric: str) -> tuple[list[str], list[list[str]]]:
@@ -108,6 +138,10 @@ def write_transfer_report(results: TransferResults, folder: Path, title: str, mi
         report.table([*SUCCESS_HEADER, "block lifted"], rows,
                      caption=f"{pp.control_episodes} episodes per controller and view count on the same instances; planner: {planner}")
         report.figure(plot_success_rates(results.pick_place, "zero-shot pick-and-place"), "success_pick_place", caption="success rate with its 95% Wilson interval")
+    paired = paired_rows([*results.control, *results.pick_place])
+    if paired:
+        report.heading("Paired comparisons")
+        report.table(PAIRED_HEADER, paired, caption="the same instances for both controllers; two-sided exact McNemar test on the instances only one of them solved")
     report.heading("Prediction (world pixels only)")
     for metric, label in _METRIC_LABELS.items():
         if metric in results.prediction["scores"]:

@@ -144,8 +144,24 @@ def test_pick_place_trains_5d_models_and_runs_one_and_two_views(tmp_path: Path) 
     assert simulator["controller"]["world_model"] == {"kind": "simulator", "action_dim": 5, "task": "pick_place"}
     assert any("pick_place, 2 view(s)" in line for line in summary_lines(results, "t"))
     md, _ = write_transfer_report(results, tmp_path / "report", "t", 1.0)
-    assert "Zero-shot pick-and-place" in md.read_text()
+    assert "Zero-shot pick-and-place" in md.read_text() and "Paired comparisons" in md.read_text()
     assert {"success_pick_place.png", "world_psnr.png"} <= {p.name for p in (md.parent / "assets").iterdir()}
+
+
+def test_paired_rows_count_the_same_instances(tmp_path: Path) -> None:
+    from rac_core.experiments.transfer_report import paired_rows
+
+    def row(name: str, controller: str, views: int, successes: list[bool]) -> dict:
+        folder = tmp_path / name
+        folder.mkdir()
+        for seed, ok in enumerate(successes):
+            (folder / f"episode-{seed:05d}.json").write_text(json.dumps({"seed": seed, "success": ok}))
+        return {"controller": controller, "robot": "franka", "views": views, "folder": str(folder)}
+
+    rows = [row("a", "RA/RA", 1, [True, True, False, True]), row("b", "VF+State/Pixel", 1, [False, True, False, False, True]),
+            row("c", "VF+State/Pixel", 2, [False] * 4)]
+    # instances 0-3 in both; RA/RA alone solved 0 and 3; the 2-view row is another task and is not paired
+    assert paired_rows(rows) == [["franka", "pick-and-place, 1 view(s)", "VF+State/Pixel", "4", "1", "2", "0", "1", "0.5"]]
 
 
 def test_bad_pick_place_sections_are_named() -> None:

@@ -221,8 +221,9 @@ def _controller(config: TransferConfig, target: str, choice: ControllerChoice, m
     world_model: dict[str, Any] = {"kind": choice.world_model, "action_dim": len(low)}
     if model is not None:
         world_model["checkpoint"] = model.result["checkpoint"]
-    elif task_name != "push":
-        world_model["task"] = task_name  # the simulator needs the block and platform of the episodes' scene
+    task_field = _fields("world_model", choice.world_model).get("task")
+    if task_field is not None and task_field.default != task_name:
+        world_model["task"] = task_name  # a kind that simulates needs the block and platform of the episodes' scene
     return {
         "robot": {"kind": target},
         "world_model": world_model,
@@ -272,7 +273,8 @@ def _pick_place(runner: StageRunner, config: TransferConfig) -> tuple[list[dict[
             for choice in pp.controllers:
                 model = models.get(choice.world_model)
                 robot_term = {"ee_weight": pp.ee_weight, "yaw_weight": pp.yaw_weight, "gripper_weight": pp.gripper_weight}
-                inner: dict[str, Any] = {"kind": choice.cost, **(robot_term if choice.cost == "ra" else {})}
+                accepted = _fields("cost", choice.cost)  # a cost with a robot term takes the section's weights
+                inner: dict[str, Any] = {"kind": choice.cost, **{k: v for k, v in robot_term.items() if k in accepted}}
                 cost = inner if views == 1 else {"kind": "multiview", "inner": inner}
                 gripper = {"binary_gripper": pp.binary_gripper, "gripper_at_deadline": pp.gripper_at_deadline}
                 controller = _controller(config, target, choice, model, "pick_place", cost, pp.planner, cameras[:views], pp.action_low, pp.action_high,
@@ -311,3 +313,10 @@ def _unique(items: list[str]) -> list[str]:
 
 def _flat(groups: list[list[str]]) -> list[str]:
     return [item for group in groups for item in group]
+
+
+def _fields(component: str, kind: str) -> dict[str, Any]:
+    """The config fields (pydantic ``FieldInfo`` by name) of an installed kind."""
+    from rac_core.plugins import get_registry
+
+    return dict(get_registry().get(component, kind).config_model.model_fields)

@@ -1,4 +1,6 @@
-# rac experiment transfer: the paper's transfer tables at a scale a 2-core CPU runs in about three hours.
+# rac experiment transfer: the paper's transfer tables at a scale a 2-core CPU runs in about three hours,
+# plus the pick_place section: about 1 h of grasping data and two 5-D models, then per 20 Franka instances
+# 9-12 min for a learned 1-view row, 10-14 min for a 2-view row, about 20 min for ground truth (1 view), 2-core CPU.
 # Stages are cached in runs/stages: the demo's data, models and episodes are reused here.
 # On a GPU: rac experiment transfer --preset paper --device cuda (and raise train.steps).
 seed: 0

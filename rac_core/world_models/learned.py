@@ -229,7 +229,7 @@ def build_learned_world_model(config: LearnedWorldConfig, context: BuildContext)
         network = SVG(_checked_spec(config, checkpoint.kind, checkpoint.spec, image_size))
         network.load_state_dict(checkpoint.model)
     robot = context.robot
-    normalise = getattr(robot, "normalise", None) if robot is not None else None
+    normalise = robot.normalise if robot is not None else None  # RobotModel.normalise: the state convention of P_r
     return LearnedWorldModel(config.kind, network.to(context.device), normalise=normalise, sample=config.sample, seed=context.seed)
 
 

@@ -103,7 +103,7 @@ def registered_spec(name: str, variant: dict | None = None, registry: Registry |
         ValueError: the robot is not a spec-based arm (so it cannot be simulated).
     """
     registry = get_registry() if registry is None else registry
-    config = registry.get("robot", name).config_model.model_validate({"kind": name, **({"variant": variant} if variant else {})})
+    config = registry.config("robot", {"kind": name, **({"variant": variant} if variant else {})})
     robot = build_component("robot", config, BuildContext(registry=registry), registry)
     if not isinstance(robot, ArmRobot):
         raise ValueError(f"robot {name!r} ({type(robot).__name__}) has no RobotSpec, so it cannot be simulated")
@@ -119,10 +119,8 @@ def build_task(task: str | Mapping[str, Any], registry: Registry | None = None) 
         BuildError: the task's factory failed.
     """
     registry = get_registry() if registry is None else registry
-    fields = {"kind": task} if isinstance(task, str) else dict(task)
-    registration = registry.get("task", str(fields.get("kind")))
     try:
-        config = registration.config_model.model_validate(fields)
+        config = registry.config("task", task if isinstance(task, str) else dict(task))
     except ValidationError as exc:
         raise ConfigError(validation_problems(exc, prefix="task"), source="task") from None
     return build_component("task", config, BuildContext(registry=registry), registry)

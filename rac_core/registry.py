@@ -266,6 +266,16 @@ class Registry:
             del self._conflicts[component][name]
             kinds[name] = rest[0]
 
+    def config(self, component: Component, section: str | dict[str, Any]) -> ComponentConfig:
+        """A kind's config from its name (its defaults) or its fields with ``kind``, validated by its model.
+
+        Raises:
+            UnknownKindError, KindConflictError: as :meth:`get`.
+            pydantic.ValidationError: a field is invalid.
+        """
+        fields = {"kind": section} if isinstance(section, str) else dict(section)
+        return self.get(component, str(fields.get("kind"))).config_model.model_validate(fields)
+
     def get(self, component: Component, name: str) -> Registration[Any]:
         """The registration of ``name``.
 

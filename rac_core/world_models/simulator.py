@@ -151,9 +151,8 @@ def _task(task: str | dict[str, Any], context: BuildContext) -> Any:
     from rac_core.plugins import get_registry
 
     registry = context.registry if context.registry is not None else get_registry()
-    fields = {"kind": task} if isinstance(task, str) else dict(task)
-    registration = registry.get("task", str(fields.get("kind")))
-    return registration.factory(registration.config_model.model_validate(fields), context)
+    config = registry.config("task", task)
+    return registry.get("task", config.kind).factory(config, context)
 
 
 @hookimpl

@@ -39,7 +39,7 @@ pick_place:                     # Table 2's pick-and-place column and the append
   ee_weight: 0.05
   controllers:
     - {world_model: ra, cost: ra}
-    - {world_model: vf_state, cost: pixel}
-    - {world_model: ra, cost: pixel}
-    - {world_model: simulator, cost: ra}   # ground-truth dynamics: what this planning budget reaches
+    - {world_model: vf_state, cost: pixel, robots: [franka]}   # the baselines: zero-shot rows only
+    - {world_model: ra, cost: pixel, robots: [franka]}
+    - {world_model: simulator, cost: ra, robots: [franka]}     # ground-truth dynamics: what this planning budget reaches
   planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5, keep_best: true}

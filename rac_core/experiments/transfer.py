@@ -85,7 +85,7 @@ def run_transfer(config: TransferConfig, stages_root: Path, console: Console | N
     control = []
     if config.control is not None:
         for target in config.control.robots or config.targets:
-            for choice in config.control.controllers:
+            for choice in (c for c in config.control.controllers if c.runs_on(target)):
                 few_shot = (config.finetune.episodes, target) if choice.finetuned and config.finetune else None
                 checkpoint = None if choice.world_model == "simulator" else models[_model_name(choice.world_model, choice.pretraining, few_shot)]
                 stage = _control(runner, config, target, choice, checkpoint)
@@ -270,7 +270,7 @@ def _pick_place(runner: StageRunner, config: TransferConfig) -> tuple[list[dict[
     rows = []
     for target in pp.robots or config.targets:
         for views in pp.views:
-            for choice in pp.controllers:
+            for choice in (c for c in pp.controllers if c.runs_on(target)):
                 model = models.get(choice.world_model)
                 robot_term = {"ee_weight": pp.ee_weight, "yaw_weight": pp.yaw_weight, "gripper_weight": pp.gripper_weight}
                 accepted = _fields("cost", choice.cost)  # a cost with a robot term takes the section's weights

@@ -112,12 +112,19 @@ class ControllerChoice(_Settings):
         pretraining: plan with the model trained on this ``mixes`` entry instead of the source
             robots (Table 3's multi-robot pretraining), e.g. ``[so101, ur5]``.
         finetuned: plan with the source model fine-tuned on the controlled robot (``finetune``).
+        robots: the section's robots this controller runs on (default: all of them), e.g. only
+            ``[franka]`` for a baseline that needs no source-robot sanity row.
     """
 
     world_model: str
     cost: str
     pretraining: list[str] | None = None
     finetuned: bool = False
+    robots: list[str] | None = Field(None, min_length=1)
+
+    def runs_on(self, robot: str) -> bool:
+        """Whether this controller runs on ``robot``, one of its section's robots."""
+        return self.robots is None or robot in self.robots
 
     @property
     def label(self) -> str:
@@ -339,6 +346,11 @@ class TransferConfig(_Settings):
         for name in ("control", "pick_place"):
             section = sections[name]
             if section is not None:
+                section_robots = section.robots or self.targets
+                for i, choice in enumerate(section.controllers):
+                    outside = sorted(set(choice.robots or []) - set(section_robots))
+                    if outside:
+                        raise ValueError(f"{name}.controllers.{i}.robots {outside} are not among {name}.robots {section_robots}")
                 missing = sorted({c.world_model for c in section.controllers} - set(self.models) - {"simulator"})
                 if missing:
                     raise ValueError(f"{name} uses world models {missing} that are not in models {self.models}")
@@ -348,7 +360,7 @@ class TransferConfig(_Settings):
             if choice.finetuned and self.finetune is None:
                 raise ValueError(f"control: controller {choice.label} is fine-tuned but there is no finetune section")
             if choice.finetuned and self.finetune is not None:
-                unfitted = sorted(set(self.control.robots or self.targets) - set(self.finetune.robots or self.targets))
+                unfitted = sorted(set(choice.robots or self.control.robots or self.targets) - set(self.finetune.robots or self.targets))
                 if unfitted:
                     raise ValueError(f"control: controller {choice.label} runs on {unfitted}, which finetune.robots does not fine-tune on")
             if choice.pretraining and choice.finetuned:

@@ -118,13 +118,16 @@ def test_pick_place_trains_5d_models_and_runs_one_and_two_views(tmp_path: Path) 
     planner = {"kind": "cem", "samples": 6, "elites": 2, "iterations": 1, "horizon": 2}
     config = TransferConfig.model_validate(
         {**TINY, "control": None, "pick_place": {"episodes": 2, "length": 8, "control_episodes": 1, "planner": planner, "gifs": False,
-                                                 "controllers": [{"world_model": "ra", "cost": "ra"}, {"world_model": "vf_state", "cost": "pixel"},
-                                                                 {"world_model": "simulator", "cost": "ra"}]}}
+                                                 "robots": ["franka", "so101"],
+                                                 "controllers": [{"world_model": "ra", "cost": "ra"}, {"world_model": "vf_state", "cost": "pixel", "robots": ["franka"]},
+                                                                 {"world_model": "simulator", "cost": "ra", "robots": ["franka"]}]}}
     )
     results = run_transfer(config, tmp_path / "stages")
     assert {"RA (pick-and-place)", "VF+State (pick-and-place)"} <= set(results.models)
-    assert [(row["controller"], row["views"]) for row in results.pick_place] == [
-        ("RA/RA", 1), ("VF+State/Pixel", 1), ("Simulator/RA", 1), ("RA/RA", 2), ("VF+State/Pixel", 2), ("Simulator/RA", 2)
+    assert [(row["robot"], row["controller"], row["views"]) for row in results.pick_place] == [
+        ("franka", "RA/RA", 1), ("franka", "VF+State/Pixel", 1), ("franka", "Simulator/RA", 1),
+        ("franka", "RA/RA", 2), ("franka", "VF+State/Pixel", 2), ("franka", "Simulator/RA", 2),
+        ("so101", "RA/RA", 1), ("so101", "RA/RA", 2),  # the source-robot sanity rows: only the controller that asks for them
     ]
     assert all(row["episodes"] == 1 and row["lifted"] in (0, 1) for row in results.pick_place)
     stages = {stage["stage"]: stage["folder"] for stage in results.stages}
@@ -172,3 +175,7 @@ def test_bad_pick_place_sections_are_named() -> None:
     with pytest.raises(ValueError, match=r"pick_place.robots \['ur5'\] are not among the targets \['franka'\] or the source \['so101'\]"):
         load_transfer_config(None, pick_place={"robots": ["ur5"]})
     assert load_transfer_config(None, pick_place={"robots": ["franka", "so101"]}).pick_place.robots == ["franka", "so101"]  # the source row
+    with pytest.raises(ValueError, match=r"pick_place.controllers.1.robots \['ur5'\] are not among pick_place.robots \['franka'\]"):
+        load_transfer_config(None, pick_place={"controllers": [{"world_model": "ra", "cost": "ra"}, {"world_model": "ra", "cost": "pixel", "robots": ["ur5"]}]})
+    with pytest.raises(ValueError, match=r"control.controllers.0.robots"):
+        load_transfer_config(None, control={"robots": ["franka"], "controllers": [{"world_model": "ra", "cost": "ra", "robots": ["so101"]}]})

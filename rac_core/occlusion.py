@@ -23,7 +23,7 @@ def fill_hidden_pixels(prediction: Prediction) -> Prediction:
     """The prediction with robot-hidden pixels filled from their last visible value.
 
     Needs ``prediction.start_images [V, 3, H, W]`` and ``prediction.start_masks [V, H, W]`` (the
-    observed frame and its robot mask, set by :class:`rac_core.control.Controller`). Returns a
+    observed frame and its robot mask, set by world models with :meth:`Prediction.starting_at`). Returns a
     prediction whose ``images [B, T, V, 3, H, W]`` hold, at each pixel the robot hides at step t,
     the value of the latest visible step before t (or of the start frame), and whose
     ``robot.masks [B, T, V, H, W]`` mark only the pixels not visible at any step up to t nor at the
@@ -37,7 +37,8 @@ def fill_hidden_pixels(prediction: Prediction) -> Prediction:
     if start is None or start_masks is None:
         raise ValueError(
             "filling hidden pixels needs the observed start frame: Prediction.start_images and "
-            "Prediction.start_masks are None (rac_core.control.Controller sets them)"
+            "Prediction.start_masks are None (a world model sets them with Prediction.starting_at from an "
+            "observation with robot_masks; rac_core.control.Controller renders the masks)"
         )
     if tuple(start.shape) != tuple(images.shape[2:]):
         raise ValueError(

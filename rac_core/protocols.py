@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from rac_core.camera import Camera
+from rac_core.images import to_model
 
 __all__ = [
     "RobotState",
@@ -140,9 +141,10 @@ class Prediction:
     Attributes:
         images: [B, T, V, 3, H, W] float predicted images in [0, 1].
         robot: the robot rollout the prediction was conditioned on (masks, ee poses).
-        start_images: optional [V, 3, H, W] float observed images the rollout starts from; the
-            controller sets them (with ``start_masks``) so costs can tell what the camera saw of
-            pixels the predicted robot hides (see :func:`rac_core.occlusion.fill_hidden_pixels`).
+        start_images: optional [V, 3, H, W] float observed images the rollout starts from, so
+            costs can tell what the camera saw of pixels the predicted robot hides (see
+            :func:`rac_core.occlusion.fill_hidden_pixels`); world models set them with
+            :meth:`starting_at`.
         start_masks: optional [V, H, W] bool robot pixels of ``start_images``.
     """
 
@@ -150,6 +152,15 @@ class Prediction:
     robot: RobotRollout
     start_images: torch.Tensor | None = None
     start_masks: torch.Tensor | None = None
+
+    @classmethod
+    def starting_at(cls, observation: Observation, images: torch.Tensor, robot: RobotRollout) -> "Prediction":
+        """The prediction ``images [B, T, V, 3, H, W]`` of a rollout from ``observation``: its
+        images in model space as ``start_images`` and its ``robot_masks`` (None when it has none)
+        as ``start_masks``, on the device of ``images``."""
+        start = to_model(observation.images, images.dtype).to(images.device)
+        masks = None if observation.robot_masks is None else observation.robot_masks.bool().to(images.device)
+        return cls(images=images, robot=robot, start_images=start, start_masks=masks)
 
 
 @dataclass(frozen=True)

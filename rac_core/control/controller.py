@@ -9,7 +9,6 @@ import torch
 
 from rac_core.camera import Camera
 from rac_core.config import ControllerConfig
-from rac_core.images import to_model
 from rac_core.protocols import ActionBounds, ContractError, Cost, Goal, Objective, Observation, Planner, RobotModel, WorldModel
 
 __all__ = ["Controller", "PlanStep"]
@@ -101,8 +100,6 @@ class Controller:
             state = observation.robot_state
             masks = self.robot.masks(state.joint_positions[None], state.gripper.reshape(1), self.cameras)[0]
             observation = replace(observation, robot_masks=masks)
-        start_images = to_model(observation.images)
-        start_masks = observation.robot_masks.bool()
         gripper = observation.robot_state.gripper
 
         @torch.no_grad()
@@ -110,11 +107,6 @@ class Controller:
             actions = self.command(actions if horizon is None else actions[:, :horizon], gripper)
             robot = self.robot.rollout(observation.robot_state, actions, self.cameras)
             prediction = self.world_model.predict(observation, actions, robot)
-            prediction = replace(
-                prediction,
-                start_images=start_images.to(prediction.images.device, prediction.images.dtype),
-                start_masks=start_masks.to(prediction.images.device),
-            )
             cost = self.cost(prediction, goal)
             if not isinstance(cost, torch.Tensor) or tuple(cost.shape) != (actions.shape[0],):
                 got = f"shape {list(cost.shape)}" if isinstance(cost, torch.Tensor) else f"a {type(cost).__name__}"

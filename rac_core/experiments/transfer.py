@@ -275,7 +275,7 @@ def _pick_place(runner: StageRunner, config: TransferConfig) -> tuple[list[dict[
                 robot_term = {"ee_weight": pp.ee_weight, "yaw_weight": pp.yaw_weight, "gripper_weight": pp.gripper_weight}
                 accepted = _fields("cost", choice.cost)  # a cost with a robot term takes the section's weights
                 inner: dict[str, Any] = {"kind": choice.cost, **{k: v for k, v in robot_term.items() if k in accepted}}
-                cost = inner if views == 1 else {"kind": "multiview", "inner": inner}
+                cost = inner if views == 1 else {**pp.view_cost, "inner": inner}
                 gripper = {"binary_gripper": pp.binary_gripper, "gripper_at_deadline": pp.gripper_at_deadline}
                 controller = _controller(config, target, choice, model, "pick_place", cost, pp.planner, cameras[:views], pp.action_low, pp.action_high,
                                          gripper)

@@ -220,6 +220,9 @@ class PickPlaceSettings(_Settings):
         yaw_weight, gripper_weight: the ``ra`` cost's yaw and gripper terms (metres per radian,
             metres per wrong gripper command; see :class:`rac_cost_ra.RobotAwareCostConfig`): the
             fingers turned to the block's faces, each goal's gripper command met.
+        view_cost: the cost of the 2-view rows: a cost kind that scores an ``inner`` cost per
+            camera, given here without ``inner`` (the controller's cost goes there), e.g.
+            ``{kind: multiview, reduce: sum}``.
         planner: planner config.
         action_low, action_high: bounds of one (dx, dy, dz, dyaw, gripper) action.
         binary_gripper: round the planned gripper command to open / closed, as in the grasping
@@ -239,6 +242,7 @@ class PickPlaceSettings(_Settings):
     ee_weight: float = Field(0.05, ge=0.0, allow_inf_nan=False)
     yaw_weight: float = Field(0.05, ge=0.0, allow_inf_nan=False)
     gripper_weight: float = Field(0.1, ge=0.0, allow_inf_nan=False)
+    view_cost: dict[str, Any] = Field(default_factory=lambda: {"kind": "multiview"})
     planner: dict[str, Any] = Field(default_factory=_default_pick_place_planner)
     action_low: tuple[Finite, Finite, Finite, Finite, Finite] = (-0.03, -0.03, -0.03, -0.4, 0.0)
     action_high: tuple[Finite, Finite, Finite, Finite, Finite] = (0.03, 0.03, 0.03, 0.4, 1.0)
@@ -253,6 +257,15 @@ class PickPlaceSettings(_Settings):
         if not set(views) <= {1, 2}:
             raise ValueError(f"views are 1 (main camera) or 2 (main + side camera), got {quote(views)}")
         return sorted(set(views))
+
+    @field_validator("view_cost")
+    @classmethod
+    def _no_inner(cls, view_cost: dict[str, Any]) -> dict[str, Any]:
+        if not isinstance(view_cost.get("kind"), str):
+            raise ValueError(f"view_cost needs a cost kind, e.g. {{kind: multiview}}; got {quote(view_cost)}")
+        if "inner" in view_cost:
+            raise ValueError("view_cost takes no inner cost: each controller's cost is scored per view")
+        return view_cost
 
     @model_validator(mode="after")
     def _bounds(self) -> "PickPlaceSettings":
@@ -401,8 +414,24 @@ def _kind_problems(config: TransferConfig, registry: Registry) -> list[tuple[str
         for i, choice in enumerate(section.controllers):
             problems += _kind_only(validate_component("cost", {"kind": choice.cost}, registry, prefix=f"{name}.controllers.{i}.cost")[1])
     if config.pick_place is not None:
+        problems += _view_cost_problems(config.pick_place, registry)
         problems += _grasp_problems(config, registry)
     return problems
+
+
+def _view_cost_problems(pick_place: PickPlaceSettings, registry: Registry) -> list[tuple[str, str]]:
+    """Problems of ``pick_place.view_cost``: a kind that is not installed or takes no ``inner``
+    cost, or fields its kind refuses (checked around each controller's cost)."""
+    view_cost = pick_place.view_cost
+    kind = view_cost["kind"]
+    if kind not in registry.names("cost"):
+        return [("pick_place.view_cost.kind", registry.describe_unknown("cost", kind))]
+    if "inner" not in registry.get("cost", kind).config_model.model_fields:
+        return [("pick_place.view_cost.kind", f"cost {kind!r} takes no inner cost to score per view (e.g. multiview does)")]
+    problems = []
+    for cost in dict.fromkeys(c.cost for c in pick_place.controllers):
+        problems += validate_component("cost", {**view_cost, "inner": {"kind": cost}}, registry, prefix="pick_place.view_cost")[1]
+    return list(dict.fromkeys(problems))
 
 
 def _grasp_problems(config: TransferConfig, registry: Registry) -> list[tuple[str, str]]:

@@ -132,7 +132,7 @@ def write_transfer_report(results: TransferResults, folder: Path, title: str, mi
         report.paragraph(
             f"5-D world models trained on {pp.episodes} {', '.join(config.source)} grasping episodes per robot (main and side view); "
             f"three goals (pick, lift, place), 5 actions each; success: block within 2.5 cm of the place goal; "
-            f"`ra` cost with ee_weight {pp.ee_weight}; 2 views: the `multiview` cost over the main and the side camera."
+            f"`ra` cost with ee_weight {pp.ee_weight}; 2 views: the `{pp.view_cost['kind']}` cost over the main and the side camera."
         )
         rows = [[*row, f"{r['lifted']}/{r['episodes']}" if "lifted" in r else "-"] for row, r in zip(success_rows(results, "pick_place"), results.pick_place)]
         report.table([*SUCCESS_HEADER, "block lifted"], rows,

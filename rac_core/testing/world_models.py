@@ -17,6 +17,7 @@ import torch
 
 from rac_core.build import build_component
 from rac_core.config import CameraConfig
+from rac_core.images import to_model
 from rac_core.protocols import Observation, Prediction, RobotRollout, RobotState, WorldModel
 from rac_core.registry import BuildContext, Registry
 from rac_core.testing.contract import ComponentContract
@@ -125,6 +126,21 @@ class WorldModelContract(ComponentContract):
         assert prediction.images.dtype.is_floating_point
         assert bool(torch.isfinite(prediction.images).all()) and 0.0 <= float(prediction.images.min()) and float(prediction.images.max()) <= 1.0
         assert prediction.robot is rollout, "the prediction carries the robot rollout it was given"
+
+    def test_names_the_frame_it_starts_from(
+        self, built: Any, observation: Observation, actions: torch.Tensor, rollout: RobotRollout
+    ) -> None:
+        # Costs that fill robot-hidden pixels (the ra cost's hidden="last_seen") read the start frame.
+        prediction = built.predict(observation, actions, rollout)
+        hint = "return Prediction.starting_at(observation, images, robot)"
+        assert prediction.start_images is not None, f"set start_images: {hint}"
+        torch.testing.assert_close(prediction.start_images.cpu().float(), to_model(observation.images), rtol=0, atol=1e-6)
+        if observation.robot_masks is None:
+            assert prediction.start_masks is None, "an observation without robot masks gives no start_masks"
+        else:
+            assert prediction.start_masks is not None and torch.equal(prediction.start_masks.cpu(), observation.robot_masks.bool()), (
+                f"start_masks must be the observation's robot_masks: {hint}"
+            )
 
     def test_deterministic(self, built: Any, observation: Observation, actions: torch.Tensor, rollout: RobotRollout) -> None:
         if not self.deterministic:

@@ -158,7 +158,7 @@ class LearnedWorldModel:
         if self.spec.mask_margin:
             # The pixels the network counts as robot are zeroed in the frames: costs must skip them too.
             robot = replace(robot, masks=self.network.robot_masks(robot.masks))
-        return Prediction(images=frames, robot=robot)
+        return Prediction.starting_at(observation, frames, robot)
 
     def _masks(self, observation: Observation, robot: RobotRollout, batch: int, steps: int, views: int) -> torch.Tensor:
         """Current + future masks in the rows of the images: [B*V, T+1, H, W] bool."""

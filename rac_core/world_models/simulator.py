@@ -138,7 +138,7 @@ class SimulatorWorldModel:
             render="all",
         )
         images = to_model(torch.from_numpy(np.ascontiguousarray(simulation.images)))  # [B, T, V, 3, H, W]
-        return Prediction(images=images.to(actions.device), robot=robot)
+        return Prediction.starting_at(observation, images.to(actions.device), robot)
 
     def close(self) -> None:
         """Release the renderer."""

@@ -49,7 +49,7 @@ class StaticWorldModel:
             raise ValueError(f"actions must be [B, T, {self.action_dim}], got {tuple(actions.shape)}")
         B, T = actions.shape[:2]
         frame = to_model(observation.images).to(actions.device)  # [V, 3, H, W]
-        return Prediction(images=frame.expand(B, T, *frame.shape), robot=robot)
+        return Prediction.starting_at(observation, frame.expand(B, T, *frame.shape), robot)
 
     def close(self) -> None:
         """Nothing to release."""

@@ -177,5 +177,14 @@ def test_bad_pick_place_sections_are_named() -> None:
     assert load_transfer_config(None, pick_place={"robots": ["franka", "so101"]}).pick_place.robots == ["franka", "so101"]  # the source row
     with pytest.raises(ValueError, match=r"pick_place.controllers.1.robots \['ur5'\] are not among pick_place.robots \['franka'\]"):
         load_transfer_config(None, pick_place={"controllers": [{"world_model": "ra", "cost": "ra"}, {"world_model": "ra", "cost": "pixel", "robots": ["ur5"]}]})
+    with pytest.raises(ValueError, match=r"pick_place.view_cost.kind: cost 'ra' takes no inner cost"):
+        load_transfer_config(None, pick_place={"view_cost": {"kind": "ra"}})
+    with pytest.raises(ValueError, match=r"view_cost takes no inner cost"):
+        load_transfer_config(None, pick_place={"view_cost": {"kind": "multiview", "inner": {"kind": "ra"}}})
+    with pytest.raises(ValueError, match=r"pick_place.view_cost.kind: .*'multi_view'"):
+        load_transfer_config(None, pick_place={"view_cost": {"kind": "multi_view"}})
+    with pytest.raises(ValueError, match=r"pick_place.view_cost.reduce"):
+        load_transfer_config(None, pick_place={"view_cost": {"kind": "multiview", "reduce": "median"}})
+    assert load_transfer_config(None, pick_place={"view_cost": {"kind": "multiview", "reduce": "sum"}}).pick_place.view_cost["reduce"] == "sum"
     with pytest.raises(ValueError, match=r"control.controllers.0.robots"):
         load_transfer_config(None, control={"robots": ["franka"], "controllers": [{"world_model": "ra", "cost": "ra", "robots": ["so101"]}]})

@@ -32,7 +32,7 @@ from rac_core.config import CameraConfig
 from rac_core.experiments.transfer_config import ControlSettings, PickPlaceSettings
 from rac_core.sim.env import EnvObservation, TabletopEnv
 from rac_core.sim.scene import SceneConfig
-from rac_core.sim.tasks import Task
+from rac_core.sim.tasks import Task, TaskInstance
 
 __all__ = ["ENV_IDS", "TabletopGymEnv", "register_envs"]
 
@@ -121,7 +121,7 @@ class TabletopGymEnv(gymnasium.Env[ObsDict, np.ndarray]):
         self.task: Task = build_task(task)
         self.task.check_robot(spec)  # before any MuJoCo work: refuse a robot the task cannot use
         self.sim = TabletopEnv(spec, self.task.scene(SceneConfig(cameras=views)), robot_variant)
-        self.instance: object | None = None
+        self.instance: TaskInstance | None = None
         self.last_observation: EnvObservation | None = None
         self._goal_images: np.ndarray | None = None  # [G, V, H, W, 3]
         self._steps = 0

@@ -20,7 +20,7 @@ from rac_core.resume import claim_folder
 from rac_core.robot.arm import SimulatedRobot
 from rac_core.sim.env import TabletopEnv
 from rac_core.sim.scene import SceneConfig
-from rac_core.sim.tasks import Task
+from rac_core.sim.tasks import Task, TaskInstance
 from rac_core.stats import wilson_interval
 from rac_core.threads import tick as follow_free_cores
 from rac_core.world_models.simulator import SimulatorWorldModel
@@ -113,14 +113,14 @@ class EpisodeResult:
             raise ValueError(f"{path}: not an episode result ({exc})") from exc
 
 
-def run_episode(controller: Controller, env: TabletopEnv, task: Task, instance: object) -> tuple[EpisodeResult, EpisodeFrames]:
+def run_episode(controller: Controller, env: TabletopEnv, task: Task, instance: TaskInstance) -> tuple[EpisodeResult, EpisodeFrames]:
     """Run ``task.steps`` closed-loop MPC steps from ``instance`` and report what happened.
 
     A goal with a deadline (``task.actions_left``) is planned for up to its deadline only."""
     controller.reset()
     observation = task.reset(env, instance)
     goals = task.goals(env, instance)
-    seed = int(getattr(instance, "seed", -1))
+    seed = int(instance.seed)
     result = EpisodeResult(
         task=task.name,
         seed=seed,

@@ -77,7 +77,7 @@ class DriverRun:
 def check_compatible(controller: Controller, driver: RobotDriver, goal: Goal) -> None:
     """Raise ValueError unless ``controller`` can drive ``driver`` toward ``goal``: the same robot,
     the same number of cameras at the same sizes, goal images of that shape, 2-D or 5-D actions."""
-    robot = getattr(controller.robot, "name", None)
+    robot = controller.robot.name
     if robot != driver.spec.name:
         raise ValueError(f"the driver drives robot {driver.spec.name!r} but the controller plans for robot {robot!r}")
     planned = [(c.name, c.width, c.height) for c in controller.cameras]

@@ -5,7 +5,7 @@ This package is the built-in plugin ``builtins.tasks``: it registers both tasks 
 
 from rac_core.hookspecs import hookimpl
 from rac_core.registry import BuildContext, Register
-from rac_core.sim.tasks.base import Task
+from rac_core.sim.tasks.base import Task, TaskInstance
 from rac_core.sim.tasks.pick_place import GOALS, PickPlaceInstance, PickPlaceTask, PickPlaceTaskConfig
 from rac_core.sim.tasks.push import PushInstance, PushTask, PushTaskConfig
 
@@ -18,6 +18,7 @@ __all__ = [
     "PushTask",
     "PushTaskConfig",
     "Task",
+    "TaskInstance",
 ]
 
 

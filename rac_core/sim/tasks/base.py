@@ -14,7 +14,17 @@ from rac_core.robot.spec import RobotSpec
 from rac_core.sim.env import EnvObservation, TabletopEnv
 from rac_core.sim.scene import SceneConfig
 
-__all__ = ["Task"]
+__all__ = ["Task", "TaskInstance"]
+
+
+class TaskInstance(Protocol):
+    """One seeded instance of a task (where the object starts, where it should go).
+
+    Attributes:
+        seed: the seed it was sampled from (stored in every episode result).
+    """
+
+    seed: int
 
 
 @runtime_checkable
@@ -40,15 +50,15 @@ class Task(Protocol):
         """Raise (naming the robot and what is missing) if ``robot`` cannot do the task."""
         ...
 
-    def instance(self, seed: int, robot: RobotSpec) -> object:
+    def instance(self, seed: int, robot: RobotSpec) -> TaskInstance:
         """Instance ``seed`` for ``robot``: every controller and robot gets the same one per seed."""
         ...
 
-    def reset(self, env: TabletopEnv, instance: object) -> EnvObservation:
+    def reset(self, env: TabletopEnv, instance: TaskInstance) -> EnvObservation:
         """Set ``instance`` up in ``env``; the first observation."""
         ...
 
-    def goals(self, env: TabletopEnv, instance: object) -> list[Goal]:
+    def goals(self, env: TabletopEnv, instance: TaskInstance) -> list[Goal]:
         """The goals in order (one for a single-goal task)."""
         ...
 
@@ -60,10 +70,10 @@ class Task(Protocol):
         """Actions until the goal of ``step`` is due, that one included (None: no deadline)."""
         ...
 
-    def distance(self, observation: EnvObservation, instance: object) -> float:
+    def distance(self, observation: EnvObservation, instance: TaskInstance) -> float:
         """Object-to-goal distance, metres."""
         ...
 
-    def success(self, observation: EnvObservation, instance: object) -> bool:
+    def success(self, observation: EnvObservation, instance: TaskInstance) -> bool:
         """The task's success criterion."""
         ...

@@ -87,14 +87,15 @@ def _elapsed(fn: Callable[[], object]) -> float:
 
 def bench_robot(name: str, args: argparse.Namespace) -> list[str]:
     spec, variant = registered_spec(name)
-    arm = ArmRobot(spec, variant, mask_tolerance_px=args.spacing)
+    arm = ArmRobot(spec, variant, device=args.device, mask_tolerance_px=args.spacing)
     views = contract_views()
     cameras = [view.to_camera() for view in views]
     q = random_joints(arm.kinematics, args.batch, seed=args.seed)
     gripper = torch.rand(args.batch, generator=torch.Generator().manual_seed(args.seed + 1), dtype=torch.float64)
     q_gripper = arm.gripper_joints(gripper) if spec.gripper_joints else None
     q_np, g_np = q.numpy(), None if q_gripper is None else q_gripper.numpy()
-    q_t, g_t = q.float(), None if q_gripper is None else q_gripper.float()
+    # On a GPU the masks' copy back to the host (.cpu()) waits for the kernels, so the timing is fair.
+    q_t, g_t = q.float().to(args.device), None if q_gripper is None else q_gripper.float().to(args.device)
 
     truth = data_masks(spec, variant, views, q_np, g_np)
     scene = robot_scene(spec, cameras, variant)
@@ -102,12 +103,12 @@ def bench_robot(name: str, args: argparse.Namespace) -> list[str]:
     new = arm.renderer(cameras)
     runs: dict[str, Callable[[], np.ndarray]] = {
         "MuJoCo segmentation": lambda: mujoco_renderer.render(q_np, g_np),
-        "torch rasteriser": lambda: new.render_joints(q_t, g_t).numpy(),
+        "torch rasteriser": lambda: new.render_joints(q_t, g_t).cpu().numpy(),
     }
     old_spacing = None
     if args.old_ref:
         old, old_spacing = old_renderer(args.old_ref, arm, cameras)
-        runs["old torch splatting"] = lambda: old.render_joints(q_t, g_t).numpy()
+        runs["old torch splatting"] = lambda: old.render_joints(q_t.cpu(), None if g_t is None else g_t.cpu()).numpy()
     masks = {label: fn() for label, fn in runs.items()}  # also warms up
     times: dict[str, list[float]] = {label: [] for label in runs}
     for _ in range(args.repeats):
@@ -147,10 +148,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--spacing", type=float, default=None, help="mask_tolerance_px (default: the robot's)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="where the torch rasteriser runs (MuJoCo renders with EGL)")
     parser.add_argument("--old-ref", default=None, help="also time the point-splatting renderer of this git commit")
     parser.add_argument("--note", default="", help="a line on the machine's load, for the record")
     parser.add_argument("--append", type=Path, help="append the section to this markdown file")
     args = parser.parse_args()
+    if args.device == "cuda" and not torch.cuda.is_available():
+        raise SystemExit("--device cuda: torch sees no CUDA device")
     torch.set_num_threads(args.threads)
     robots = ROBOTS if args.robot == "all" else (args.robot,)
 

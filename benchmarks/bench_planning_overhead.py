@@ -30,6 +30,10 @@ best sequence kept) and MPPI with as many candidates as the study budget (100 x 
     python benchmarks/bench_planning_overhead.py --checkpoint runs/ra/checkpoint.pt
     python benchmarks/bench_planning_overhead.py --models "ra cpu" "ra paper" --budgets "study (100 x 3)"
     python benchmarks/bench_planning_overhead.py --append benchmarks/RESULTS.md
+    python benchmarks/bench_planning_overhead.py --device cuda --models "ra cpu" "ra paper"
+
+With ``--device cuda`` the controller (world model, robot masks and IK) runs on the GPU and every
+timed call ends with ``torch.cuda.synchronize``, so each part is charged its own kernels.
 """
 
 from __future__ import annotations
@@ -68,9 +72,10 @@ PARTS = ("P_r IK", "P_r masks", "world model", "cost", "planner + rest")
 class Stopwatch:
     """Accumulated seconds per component; knows whether a call happens inside ``robot.rollout``."""
 
-    def __init__(self) -> None:
+    def __init__(self, device: torch.device) -> None:
         self.seconds: dict[str, float] = {}
         self.in_rollout = False
+        self.sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
 
     def add(self, name: str, seconds: float) -> None:
         self.seconds[name] = self.seconds.get(name, 0.0) + seconds
@@ -82,6 +87,7 @@ class Stopwatch:
             try:
                 return fn(*args, **kwargs)
             finally:
+                self.sync()
                 self.add(label, time.perf_counter() - start)
 
         return timed
@@ -116,7 +122,7 @@ def breakdown(config: dict[str, Any], repeats: int) -> tuple[dict[str, float], f
     instance = task.instance(0, controller.robot.spec)
     observation = task.reset(env, instance).to_observation()
     goal = task.goals(env, instance)[0]
-    watch = Stopwatch()
+    watch = Stopwatch(torch.device(config.get("device", "cpu")))
     instrument(controller, watch)
     rows, evaluations = [], 0
     for repeat in range(repeats + 1):  # the first is a warm-up
@@ -161,8 +167,8 @@ def world_models(names: list[str], checkpoint: Path | None) -> dict[str, dict[st
     return models
 
 
-def run(models: dict[str, dict[str, Any]], budgets: list[str], repeats: int) -> str:
-    base = yaml.safe_load(CONFIG.read_text())
+def run(models: dict[str, dict[str, Any]], budgets: list[str], repeats: int, device: str) -> str:
+    base = {**yaml.safe_load(CONFIG.read_text()), "device": device}
     lines = [
         "| world model | budget | candidates / step | step s | "
         + " | ".join(f"{p} s" for p in PARTS)
@@ -187,16 +193,19 @@ def main() -> None:
     parser.add_argument("--budgets", nargs="+", choices=list(BUDGETS), default=list(BUDGETS), help="planner budgets to time")
     parser.add_argument("--repeats", type=int, default=3, help="timed planning steps per row (the median is reported)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is faster when other jobs share the cores)")
+    parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="where the controller runs")
     parser.add_argument("--append", type=Path, help="append the section to this markdown file")
     args = parser.parse_args()
+    if args.device == "cuda" and not torch.cuda.is_available():
+        raise SystemExit("--device cuda: torch sees no CUDA device")
     torch.set_num_threads(args.threads)
 
     load = os.getloadavg()[0]
-    table = run(world_models(args.models, args.checkpoint), args.budgets, args.repeats)
+    table = run(world_models(args.models, args.checkpoint), args.budgets, args.repeats, args.device)
     head = header(
         "Planning step breakdown (P_r, world model, cost, planner)",
         f"load average {load:.1f} before, {os.getloadavg()[0]:.1f} after",
-        "Franka push controller of `configs/push_franka.yaml` (one front camera 64 x 48, horizon 5), one cold "
+        f"Franka push controller of `configs/push_franka.yaml` on {args.device} (one front camera 64 x 48, horizon 5), one cold "
         f"planning step from push instance 0, median of {args.repeats} after a warm-up; percentages are shares of the step",
     )
     emit(f"{head}\n{table}\n", args.append)

@@ -42,6 +42,7 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
     from rac_core.hardware.safety import EmergencyStopped
     from rac_core.protocols import ContractError
     from rac_core.registry import UnknownKindError
+    from rac_core.robot.learned_dynamics import DynamicsCheckpointError
     from rac_core.world_models.checkpoints import CheckpointError
 
     return (
@@ -53,6 +54,7 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
         UnknownKindError,
         BuildError,
         CheckpointError,
+        DynamicsCheckpointError,
         CollectError,
         ShardError,
         ContractError,
@@ -134,7 +136,7 @@ evaluate_app = _Typer(help="Evaluate trained models.", no_args_is_help=True)
 app.add_typer(evaluate_app, name="evaluate")
 experiment_app = _Typer(help="Run the paper's experiments and write their reports.", no_args_is_help=True)
 app.add_typer(experiment_app, name="experiment")
-robot_app = _Typer(help="Look at installed robots in the tabletop scene.", no_args_is_help=True)
+robot_app = _Typer(help="Look at installed robots in the tabletop scene; fit a learned robot dynamics P_r.", no_args_is_help=True)
 app.add_typer(robot_app, name="robot")
 
 
@@ -592,6 +594,87 @@ def dataset_import_robonet_command(
         )
 
 
+def _lerobot_extra() -> None:
+    """Stop with one line naming the extra when pyarrow (needed for LeRobot's parquet files) is missing."""
+    from rac_core.data.lerobot import MissingExtraError, require_pyarrow
+
+    try:
+        require_pyarrow()
+    except MissingExtraError as exc:
+        fail(str(exc))
+
+
+@dataset_app.command("export")
+def dataset_export_command(
+    src: Path = typer.Argument(..., help="Folder of rac shards (every *.h5 below it) or one shard."),
+    out: Path = typer.Argument(..., help="Dataset folder to create (must not exist yet)."),
+    fmt: str = typer.Option(..., "--format", help="Export format: lerobot (a LeRobot v3.0 dataset)."),
+    fps: int = typer.Option(10, min=1, help="Frames per second the episodes were recorded at."),
+) -> None:
+    """Export rac shards as a dataset of another format (LeRobot v3.0)."""
+    if fmt != "lerobot":
+        raise typer.BadParameter(f"unknown format {fmt!r}; rac exports: lerobot", param_hint="'--format'")
+    _lerobot_extra()
+    from rac_core.data.lerobot import export_lerobot
+
+    result = export_lerobot(src, out, fps=fps)
+    console.print(
+        f"{out}: wrote a LeRobot v3.0 dataset of {result.episodes} episodes, {result.frames} frames from "
+        f"{len(result.shards)} shard(s) in {result.seconds:.1f} s; robot {result.robot}, views {', '.join(result.views)}, {fps} fps",
+        soft_wrap=True,
+    )
+
+
+def _calibration_arg(values: list[str]) -> str | dict[str, str]:
+    if not values:
+        return "auto"
+    if len(values) == 1 and "=" not in values[0]:
+        return values[0]
+    pairs = [value.partition("=") for value in values]
+    if any(not view or not sep or not path for view, sep, path in pairs):
+        raise typer.BadParameter("expected auto, none, CAMERA.json or VIEW=CAMERA.json for each view", param_hint="'--calibration'")
+    return {view: path for view, _, path in pairs}
+
+
+@dataset_app.command("import-lerobot")
+def dataset_import_lerobot_command(
+    src: Path = typer.Argument(..., help="LeRobot dataset folder (with meta/info.json), v3.0 or v2.1."),
+    out: Path = typer.Argument(..., help="Output folder of HDF5 shards."),
+    state: str = typer.Option("observation.state", help="rac's ee_state (x, y, z, yaw, gripper): KEY or KEY:c1,...,c5 (indices or names)."),
+    action: str = typer.Option("action", help="rac's actions (dx, dy, dz, dyaw, gripper): KEY or KEY:c1,...,c5."),
+    joints: str | None = typer.Option(None, help="rac's joints: KEY[:columns] (default: observation.joints if present, else NaN)."),
+    ee_pose: str | None = typer.Option(None, "--ee-pose", help="rac's ee_pose, 4 columns (default: observation.ee_pose, else ee_state's)."),
+    gripper: str | None = typer.Option(None, help="rac's gripper, 1 column (default: observation.gripper, else ee_state's)."),
+    camera: list[str] = typer.Option([], "--camera", help="Video or image feature to take as a view; repeat (default: all)."),
+    image_size: str | None = typer.Option(None, "--image-size", help="Resize the views to WxH (default: the stored size)."),
+    robot: str | None = typer.Option(None, help="Robot name (default: rac's metadata, else info.json robot_type)."),
+    masks: str = typer.Option("auto", help="Robot masks: auto, dataset, none, or a folder of episode_XXXXXX.npz."),
+    calibration: list[str] = typer.Option([], help="auto, none, CAMERA.json (one view) or VIEW=CAMERA.json per view (repeat)."),
+    per_shard: int = typer.Option(50, min=1, help="Episodes per shard."),
+) -> None:
+    """Convert a LeRobot dataset into rac shards (what `rac train` reads)."""
+    _lerobot_extra()
+    from rac_core.data.lerobot import ColumnSpec, LerobotMapping, import_lerobot
+
+    optional = {name: ColumnSpec.parse(value) if value else None for name, value in (("joints", joints), ("ee_pose", ee_pose), ("gripper", gripper))}
+    mapping = LerobotMapping(ee_state=ColumnSpec.parse(state), actions=ColumnSpec.parse(action), cameras=tuple(camera) or None, **optional)
+    result = import_lerobot(
+        src, out, mapping=mapping, image_size=_image_size(image_size) if image_size else None, robot=robot, masks=masks,
+        calibration=_calibration_arg(calibration), episodes_per_shard=per_shard,
+    )
+    console.print(
+        f"{out}: wrote {len(result.shards)} shard(s), {result.episodes} episodes, {result.frames} frames of {result.robot} "
+        f"from LeRobot {result.codebase_version} in {result.seconds:.1f} s; views {', '.join(result.views)}; "
+        f"masks: {result.masks}, calibration: {result.calibration}",
+        soft_wrap=True,
+    )
+    console.print("mapping: " + ", ".join(f"{field} <- {where}" for field, where in result.mapping.items()), soft_wrap=True)
+    if result.masks == "none":
+        errors.print(
+            "warning: no robot masks (all False): robot-aware training needs real masks (--masks DIR)", style="yellow", soft_wrap=True
+        )
+
+
 @robot_app.command("show")
 def robot_show_command(
     kind: str = typer.Argument(..., help="Robot kind (see `rac plugins`)."),
@@ -612,3 +695,50 @@ def robot_show_command(
     for report in show_robot(kind, out, variant_fields, scene_config, scale):
         console.print(report.describe(), soft_wrap=True)
 
+
+@robot_app.command("train-dynamics")
+def robot_train_dynamics_command(
+    robot: str = typer.Option(..., help="Robot kind the episodes show (see `rac plugins`)."),
+    data: list[Path] = typer.Option(..., "--data", "-d", help="Folder of HDF5 shards (or a shard); repeat to add more."),
+    out: Path = typer.Option(..., "--out", "-o", help="Weights file to write (atomically), e.g. pr.pt."),
+    steps: int = typer.Option(3000, min=1, help="Optimizer steps."),
+    horizon: int = typer.Option(5, min=1, help="Steps each training window is unrolled over (1: one-step)."),
+    batch_size: int = typer.Option(256, min=1),
+    lr: float = typer.Option(1e-3, min=0.0, help="Initial learning rate (Adam, cosine decay)."),
+    val_fraction: float = typer.Option(0.1, min=0.0, max=0.99, help="Share of episodes held out and scored."),
+    variant: Path | None = typer.Option(None, help="YAML robot variant the episodes were recorded with."),
+    seed: int = typer.Option(0),
+) -> None:
+    """Fit a learned robot dynamics P_r (joint step MLP) to recorded episodes of one robot."""
+    _use_threads()
+    from rac_core.build import registered_spec
+    from rac_core.robot.dynamics_training import DynamicsTrainConfig, fit_dynamics, read_transitions
+    from rac_core.robot.learned_dynamics import save_dynamics
+    from rac_core.validation import validate_model
+    from rac_core.yaml_files import read_yaml_mapping
+
+    if out.is_dir():
+        fail(f"--out {out} is a directory; give the weights file to write, e.g. {out / 'pr.pt'}")
+    settings = {"steps": steps, "horizon": horizon, "batch_size": batch_size, "lr": lr, "val_fraction": val_fraction, "seed": seed}
+    config = validate_model(DynamicsTrainConfig, settings, "<options>")
+    variant_fields = read_yaml_mapping(variant, "robot variant", allow_empty=False) if variant else None
+    spec, robot_variant = registered_spec(robot, variant_fields)
+    train, val = read_transitions(data, spec, robot_variant).split(config.val_fraction, config.seed)
+    dynamics, report = fit_dynamics(spec, train, config, variant=robot_variant, val=val)
+    save_dynamics(out, dynamics)
+    held_out = (
+        f"; held-out ee error {report.val_ee_error_mm[0]:.2f} mm after 1 step, "
+        f"{report.val_ee_error_mm[-1]:.2f} mm after {len(report.val_ee_error_mm)} ({val.episodes} episodes)"
+        if val is not None and report.val_ee_error_mm else "; no held-out episodes"
+    )
+    console.print(
+        f"{out}: P_r for {robot!r} from {report.episodes} episodes ({report.windows} windows), {report.steps} steps "
+        f"in {report.seconds:.0f} s, loss {report.loss:.4f}{held_out}",
+        soft_wrap=True,
+    )
+    if report.constant_inputs:
+        errors.print(
+            f"warning: never varied in the training episodes, so the model has not learned their effect: "
+            f"{', '.join(report.constant_inputs)}",
+            style="yellow", soft_wrap=True,
+        )

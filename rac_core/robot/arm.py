@@ -3,10 +3,15 @@
 It is the paper's analytical robot dynamics P_r: for B candidate action sequences it clips each
 end-effector target to the workspace, solves IK warm-started from the previous step, and renders the
 robot's masks in every camera from the resulting joints (batched torch renderer).
+
+:class:`LearnedArmRobot` is the same robot with the IK step replaced by a transition learned from
+recorded episodes (:mod:`rac_core.robot.learned_dynamics`); a robot config selects it with
+``dynamics: {checkpoint: PATH}``, for every spec-based robot kind alike.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Callable, Protocol, runtime_checkable
 
 import torch
@@ -17,11 +22,12 @@ from rac_core.protocols import RobotRollout, RobotState
 from rac_core.registry import BuildContext, ComponentConfig, Register
 from rac_core.robot.ik import solve_ik
 from rac_core.robot.kinematics import Kinematics
+from rac_core.robot.learned_dynamics import LearnedDynamics, load_dynamics
 from rac_core.robot.mask_renderer import TorchMaskRenderer
 from rac_core.robot.spec import RobotSpec
 from rac_core.robot.variants import RobotVariant
 
-__all__ = ["VariantConfig", "RobotConfig", "ArmRobot", "SimulatedRobot", "register_arm"]
+__all__ = ["VariantConfig", "DynamicsConfig", "RobotConfig", "ArmRobot", "LearnedArmRobot", "SimulatedRobot", "register_arm"]
 
 
 class VariantConfig(BaseModel):
@@ -45,6 +51,19 @@ class VariantConfig(BaseModel):
         return RobotVariant(name=self.name, colour=self.colour, link_colours=self.link_colours, link_scale=self.link_scale)
 
 
+class DynamicsConfig(BaseModel):
+    """A learned robot dynamics P_r in place of IK (see :class:`LearnedArmRobot`).
+
+    Attributes:
+        checkpoint: weights written by ``rac robot train-dynamics`` (:func:`save_dynamics
+            <rac_core.robot.learned_dynamics.save_dynamics>`) for this robot kind and variant.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    checkpoint: Path
+
+
 class RobotConfig(ComponentConfig):
     """Config shared by every arm robot kind.
 
@@ -54,11 +73,14 @@ class RobotConfig(ComponentConfig):
             (0: not at all; larger: faster, rougher); default: the robot's own
             (:attr:`RobotSpec.mask_tolerance_px`).
         ik_iterations: IK iterations per attempt.
+        dynamics: None (the default): the analytical P_r (IK); ``{checkpoint: PATH}``: the learned
+            transition in that file (:class:`LearnedArmRobot`); ``ik_iterations`` is then unused.
     """
 
     variant: VariantConfig | None = None
     mask_tolerance_px: float | None = Field(None, ge=0)
     ik_iterations: int = Field(60, ge=1)
+    dynamics: DynamicsConfig | None = None
 
 
 @runtime_checkable
@@ -110,7 +132,15 @@ class ArmRobot:
 
     @classmethod
     def from_config(cls, spec: RobotSpec, config: RobotConfig, context: BuildContext) -> "ArmRobot":
+        """The robot of ``config``: analytical, or :class:`LearnedArmRobot` when ``config.dynamics`` is set.
+
+        Raises:
+            DynamicsCheckpointError: the dynamics file is missing, unreadable or for another robot.
+        """
         variant = config.variant.to_variant() if config.variant else None
+        if config.dynamics is not None:
+            dynamics = load_dynamics(config.dynamics.checkpoint, map_location=context.device)
+            return LearnedArmRobot(spec, dynamics, variant, device=context.device, mask_tolerance_px=config.mask_tolerance_px)
         return cls(
             spec,
             variant,
@@ -171,15 +201,14 @@ class ArmRobot:
         poses, joints, grippers, reachable = [], [], [], []
         for t in range(T):
             target = self.targets(ee, acts[:, t])
-            ik = solve_ik(self.kinematics, target, q, max_iterations=self.ik_iterations)
-            q = ik.q
+            command = acts[:, t, 4].clamp(0.0, 1.0) if A == 5 else gripper
+            q, reached = self.step_joints(q, ee, gripper, target, command)
             ee = self.kinematics.ee_xyzyaw(q)
-            if A == 5:
-                gripper = acts[:, t, 4].clamp(0.0, 1.0)
+            gripper = command
             poses.append(ee)
             joints.append(q)
             grippers.append(gripper)
-            reachable.append(ik.converged)
+            reachable.append(reached)
         ee_pose = torch.stack(poses, 1)  # [B, T, 4]
         joint_positions = torch.stack(joints, 1)  # [B, T, J]
         gripper_t = torch.stack(grippers, 1)  # [B, T]
@@ -192,6 +221,22 @@ class ArmRobot:
             masks=masks.reshape(B, T, *masks.shape[1:]),
             reachable=torch.stack(reachable, 1),
         )
+
+    def step_joints(
+        self, q: torch.Tensor, ee_pose: torch.Tensor, gripper: torch.Tensor, target: torch.Tensor, command: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One step of P_r in joint space: the joints ``[B, J]`` that reach ``target [B, 4]`` from ``q [B, J]``,
+        and whether they do ``[B]`` bool. Here IK, warm-started at ``q``.
+
+        Args:
+            q: [B, J] current joints (float64).
+            ee_pose: [B, 4] their end-effector pose.
+            gripper: [B] current gripper command.
+            target: [B, 4] the clipped end-effector target (:meth:`targets`).
+            command: [B] the gripper command after the action.
+        """
+        ik = solve_ik(self.kinematics, target, q, max_iterations=self.ik_iterations)
+        return ik.q, ik.converged
 
     def masks(self, joint_positions: torch.Tensor, gripper: torch.Tensor, cameras: list[Camera]) -> torch.Tensor:
         """Robot masks ``[B, V, H, W]`` bool of joints ``[B, J]`` and gripper commands ``[B]``."""
@@ -211,6 +256,52 @@ class ArmRobot:
                 device=self.device,
             )
         return self._renderers[key]
+
+
+class LearnedArmRobot(ArmRobot):
+    """An :class:`ArmRobot` whose joint step is a learned transition instead of IK.
+
+    Targets (workspace and yaw clipping), end-effector poses (forward kinematics of the predicted
+    joints), normalised states and masks (the torch renderer) are the analytical robot's; only
+    :meth:`step_joints` differs. Predicted joints outside the joint limits are clamped into them and
+    that step is marked not ``reachable``; every other step is reachable.
+
+    Args:
+        spec: the robot.
+        dynamics: the trained transition (:func:`~rac_core.robot.learned_dynamics.load_dynamics`).
+        variant: appearance / morphology variant; must be the one the transitions were recorded on.
+        device: where the network, rollouts and masks run.
+        mask_tolerance_px: see :class:`RobotConfig`.
+
+    Raises:
+        DynamicsCheckpointError: ``dynamics`` were trained on another robot, joint set or variant.
+    """
+
+    def __init__(
+        self,
+        spec: RobotSpec,
+        dynamics: LearnedDynamics,
+        variant: RobotVariant | None = None,
+        *,
+        device: torch.device | str = "cpu",
+        mask_tolerance_px: float | None = None,
+    ) -> None:
+        super().__init__(spec, variant, device=device, mask_tolerance_px=mask_tolerance_px)
+        dynamics.check_robot(spec, variant.name if variant else "default")
+        self.dynamics = dynamics.to(self.device)
+
+    def step_joints(
+        self, q: torch.Tensor, ee_pose: torch.Tensor, gripper: torch.Tensor, target: torch.Tensor, command: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The learned step from ``q [B, J]`` toward ``target [B, 4]``, clamped to the joint limits, and
+        ``[B]`` False where the prediction left them (or was not finite: then the joints stay at ``q``)."""
+        action = torch.cat([target - ee_pose, command[:, None].to(target)], dim=1)  # what is left of the action after clipping
+        q_next = self.dynamics.next_joints(q, self.ee_state(ee_pose, gripper), action)
+        finite = torch.isfinite(q_next).all(dim=1)
+        q_next = torch.where(finite[:, None], q_next, q)
+        lower, upper = self.kinematics.lower.to(q_next), self.kinematics.upper.to(q_next)
+        inside = ((q_next >= lower) & (q_next <= upper)).all(dim=1)
+        return torch.minimum(torch.maximum(q_next, lower), upper), inside & finite
 
 
 def register_arm(register: Register, spec: RobotSpec, config: type[RobotConfig] = RobotConfig) -> None:

@@ -1,4 +1,4 @@
-"""The header every RESULTS.md section of the benchmark scripts starts with, and writing it out."""
+"""The header every RESULTS.md section of the benchmark scripts starts with, the CPU's name, and writing it out."""
 
 from __future__ import annotations
 
@@ -13,6 +13,15 @@ from pathlib import Path
 import torch
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def cpu_name() -> str:
+    """The CPU model, e.g. ``Intel(R) Xeon(R) Processor @ 2.00GHz`` (from /proc/cpuinfo where there is one)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.processor() or platform.machine()
 
 
 def header(title: str, *details: str) -> str:

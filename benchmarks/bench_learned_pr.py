@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -35,7 +34,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # see bench_masks.py: spinn
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from _sections import emit, header  # noqa: E402
+from _sections import cpu_name, emit, header  # noqa: E402
 from rac_core.build import registered_spec  # noqa: E402
 from rac_core.camera import Camera  # noqa: E402
 from rac_core.data import Episode, collect, find_shards, open_shard  # noqa: E402
@@ -44,14 +43,6 @@ from rac_core.robot.arm import ArmRobot, LearnedArmRobot  # noqa: E402
 from rac_core.robot.dynamics_training import DynamicsTrainConfig, fit_dynamics, read_transitions  # noqa: E402
 from rac_core.sim.collection import RandomEpisodes, RandomPolicyConfig  # noqa: E402
 from rac_core.testing.robots import mask_iou  # noqa: E402
-
-
-def _cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            return next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor() or platform.machine()
 
 
 def _collect(spec, folder: Path, episodes: int, length: int, seed: int, workers: int) -> None:
@@ -180,7 +171,7 @@ def main() -> None:
 
     head = header(
         "Learned vs analytical P_r",
-        f"machine note: {_cpu_name()}, a VM shared with other jobs (load average {' '.join(f'{v:.1f}' for v in os.getloadavg())} "
+        f"machine note: {cpu_name()}, a VM shared with other jobs (load average {' '.join(f'{v:.1f}' for v in os.getloadavg())} "
         f"at the end), run under `nice -n 15`, {args.threads} torch thread(s)",
         f"{args.robot}: {args.train_episodes} training and {args.test_episodes} held-out random-policy episodes of {args.length} "
         f"frames (`rac collect` defaults: (dx, dy) ~ N(0, 3.5 cm) at the push height, gripper closed), collection seeds "

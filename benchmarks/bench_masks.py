@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
-import platform
 import re
 import shlex
 import statistics
@@ -43,6 +42,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from _sections import cpu_name  # noqa: E402
 
 from rac_core.build import registered_spec
 from rac_core.camera import Camera  # noqa: E402
@@ -69,14 +69,6 @@ def old_renderer(ref: str, arm: ArmRobot, cameras: list[Camera]) -> tuple[object
     if match:
         spacing = float(match.group(1))
     return module.TorchMaskRenderer(arm.spec, cameras, arm.variant, tolerance_px=spacing), spacing
-
-
-def _cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            return next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor() or platform.machine()
 
 
 def _elapsed(fn: Callable[[], object]) -> float:
@@ -166,7 +158,7 @@ def main() -> None:
         f"- date: {date}",
         f"- command: `{command}`",
         (
-            f"- machine: {os.cpu_count()}-core {_cpu_name()}, torch {torch.__version__}, "
+            f"- machine: {os.cpu_count()}-core {cpu_name()}, torch {torch.__version__}, "
             f"{args.threads} torch thread(s), mujoco {mujoco.__version__} (EGL){'; ' + args.note if args.note else ''}"
         ),
         (

@@ -11,6 +11,7 @@ recorded episodes (:mod:`rac_core.robot.learned_dynamics`); a robot config selec
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any, Callable, Protocol, runtime_checkable
 
@@ -289,6 +290,25 @@ class LearnedArmRobot(ArmRobot):
         super().__init__(spec, variant, device=device, mask_tolerance_px=mask_tolerance_px)
         dynamics.check_robot(spec, variant.name if variant else "default")
         self.dynamics = dynamics.to(self.device)
+        self._warned_outside_data = False
+
+    def rollout(self, state: RobotState, actions: torch.Tensor, cameras: list[Camera]) -> RobotRollout:
+        """As :meth:`ArmRobot.rollout`; warns once when ``state`` lies outside the training data,
+        where the learned step extrapolates (a push start outside the data's hand yaw: 0/20)."""
+        if not self._warned_outside_data:
+            ee = state.ee_pose.to(torch.float64).reshape(1, 4)
+            gripper = torch.as_tensor(state.gripper, dtype=torch.float64).reshape(1)
+            far = self.dynamics.outside_data(state.joint_positions.to(torch.float64), self.ee_state(ee, gripper)[0])
+            if far:
+                self._warned_outside_data = True
+                where = f" ({self.dynamics.path})" if self.dynamics.path else ""
+                warnings.warn(
+                    f"the learned P_r{where} plans from a state outside its training data: {'; '.join(far)}; "
+                    "its predictions there are extrapolations: record training episodes from such starts",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+        return super().rollout(state, actions, cameras)
 
     def step_joints(
         self, q: torch.Tensor, ee_pose: torch.Tensor, gripper: torch.Tensor, target: torch.Tensor, command: torch.Tensor

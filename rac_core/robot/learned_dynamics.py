@@ -59,6 +59,9 @@ and yaw limits (metres, radians), and the gripper command in [0, 1]."""
 
 _REQUIRED = ("format", "robot", "variant", "joints", "hidden", "model", "training", "versions")
 _MIN_STD = 1e-6  # a feature that never varies in the data keeps unit scale instead of blowing up
+OUT_OF_DATA_STD = 6.0
+"""How many standard deviations of the training data a start state may lie from its mean before
+:meth:`LearnedDynamics.outside_data` names it (measured: a push start 12-160 std away gave 0/20)."""
 
 
 class DynamicsCheckpointError(RuntimeError):
@@ -169,6 +172,19 @@ class LearnedDynamics:
         with torch.no_grad():
             dq = self.net(*(t.to(device=parameter.device, dtype=parameter.dtype) for t in (q, state, action)))
         return q + dq.to(device=q.device, dtype=q.dtype)  # the residual is added at q's precision
+
+    def outside_data(self, q: torch.Tensor, state: torch.Tensor, limit: float = OUT_OF_DATA_STD) -> list[str]:
+        """The joints and state features of one state (``q [J]``, ``state [5]``) that lie more than
+        ``limit`` training standard deviations from the training mean, each as ``name = value (data
+        mean +- std)``; empty when the state looks like the data. Features that never varied in the
+        data are not judged (their scale is unknown)."""
+        net = self.net
+        x = torch.cat([q.reshape(-1), state.reshape(-1)]).to(net.input_mean)
+        n = x.numel()
+        mean, std = net.input_mean[:n], net.input_std[:n]
+        names = [*self.joints, *STATE_FEATURES]
+        far = ((x - mean).abs() > limit * std) & (std != 1.0)  # a std of exactly 1 marks a constant feature
+        return [f"{names[i]} = {x[i].item():.3g} (data {mean[i].item():.3g} +- {std[i].item():.2g})" for i in torch.nonzero(far).flatten().tolist()]
 
     def check_robot(self, spec: RobotSpec, variant: str = "default") -> None:
         """Refuse to drive a robot other than the one the transitions were recorded on.

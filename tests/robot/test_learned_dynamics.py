@@ -196,6 +196,28 @@ def test_learned_robot_rolls_out_like_a_robot_model(franka: RobotSpec, fitted: L
     assert bool((rollout.ee_pose[-1, :, 0] > rollout.ee_pose[0, :, 0]).all())
 
 
+def test_planning_from_a_state_outside_the_data_warns_once(franka: RobotSpec, fitted: LearnedDynamics, shard: Path) -> None:
+    import warnings
+
+    robot = LearnedArmRobot(franka, fitted)
+    cameras = contract_cameras()
+    start = read_episode(shard, 0)
+    inside = robot.state_from_joints(torch.from_numpy(start.joints[0]), torch.tensor(1.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a start like the data's plans silently
+        robot.rollout(inside, torch.zeros(2, 2, 2), cameras)
+    # The push task's start: the hand turned to yaw -1.31 rad, the last joint far from the data's.
+    q = torch.from_numpy(start.joints[0]).clone()
+    q[-1] += 1.3
+    outside = robot.state_from_joints(q, torch.tensor(1.0))
+    with pytest.warns(RuntimeWarning, match=r"outside its training data: .*joint7"):
+        robot.rollout(outside, torch.zeros(2, 2, 2), cameras)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # once per robot, not once per planner iteration
+        robot.rollout(outside, torch.zeros(2, 2, 2), cameras)
+    assert fitted.outside_data(q.double(), robot.ee_state(outside.ee_pose.double()[None], torch.ones(1, dtype=torch.float64))[0])
+
+
 def test_predictions_outside_the_joint_limits_are_clamped_and_unreachable(franka: RobotSpec) -> None:
     dynamics = _untrained("franka", tuple(franka.arm_joints))
     with torch.no_grad():  # every step asks for +10 rad on joint 0 and -10 rad on joint 1
@@ -279,6 +301,8 @@ def _not_about_p_r(reason: str):
 _ANALYTICAL = "the spec, the simulated arm and its IK are the analytical robot's: the franka plugin's contract checks them"
 
 
+# The contract plans from states far from the tiny training shard: the warning is right, and not what it checks.
+@pytest.mark.filterwarnings("ignore:the learned P_r.*outside its training data:RuntimeWarning")
 class TestLearnedFrankaContract(RobotContract):
     """rac's robot contract for the Franka with learned dynamics, where it concerns the robot model."""
 

@@ -30,16 +30,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
+from rich.progress import TextColumn
 
+from rac_core.data.progress import count_bar
 from rac_core.data.schema import Episode
 from rac_core.data.shards import SHARD_SUFFIX, ShardError, ShardWriter, read_shard_info
 from rac_core.locks import folder_lock
@@ -369,11 +362,7 @@ class _WorkerPool:
         )
 
     def run(self, jobs: list[_Job], show: bool, total: int) -> tuple[list[Path], int]:
-        bar = Progress(
-            TextColumn("collecting"), BarColumn(), MofNCompleteColumn(), TextColumn("episodes"),
-            TextColumn("{task.fields[rates]}"), TimeElapsedColumn(), TimeRemainingColumn(),
-            console=Console(stderr=True), disable=not show,
-        )
+        bar = count_bar("collecting", "episodes", show, TextColumn("{task.fields[rates]}"))
         written: list[Path] = []
         failure: CollectError | None = None
         frames = 0

@@ -12,18 +12,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 
 from rac_core.camera import Camera
 from rac_core.data.collect import LOCK_NAME, prepare_out_dir
+from rac_core.data.progress import count_bar
 from rac_core.data.robonet.format import ROBONET_SUFFIX, RobonetTrajectory
 from rac_core.data.robonet.mapping import _episode
 from rac_core.data.robonet.masks import MaskProvider, MasksMode, NpzMasks, _calibration_source, _mask_source, fit_masks
@@ -197,10 +189,7 @@ def _convert(
         _write_shard(path, pending.pop(key), shared)
         written.append(path)
 
-    bar = Progress(
-        TextColumn("importing RoboNet"), BarColumn(), MofNCompleteColumn(), TextColumn("files"),
-        TimeElapsedColumn(), TimeRemainingColumn(), console=Console(stderr=True), disable=not show,
-    )
+    bar = count_bar("importing RoboNet", "files", show)
     with bar:
         task = bar.add_task("import", total=len(files))
         for path in files:

@@ -64,7 +64,7 @@ from rac_core.io import TextFileError, atomic_write_text, read_small_text
 if TYPE_CHECKING:  # mujoco is imported lazily: importing it fixes the GL backend (MUJOCO_GL) for the process.
     import mujoco
 
-__all__ = ["Camera", "CameraFileError", "Intrinsics", "read_json", "JSON_MAX_BYTES"]
+__all__ = ["Camera", "CameraFileError", "Intrinsics", "read_json", "resized_intrinsics", "JSON_MAX_BYTES"]
 
 JSON_MAX_BYTES = 4 * 1024 * 1024
 """Largest camera, intrinsics or correspondence JSON file read (a camera file is under 2 kB)."""
@@ -76,6 +76,14 @@ _FILE_FIELDS = ("name", "width", "height", "K", "world_to_camera", "metadata")
 
 ArrayT = TypeVar("ArrayT", torch.Tensor, np.ndarray)
 
+
+
+def resized_intrinsics(K: np.ndarray, size: tuple[int, int], new_size: tuple[int, int]) -> np.ndarray:
+    """Pinhole ``K [..., 3, 3]`` of images ``size`` (W, H) resized to ``new_size``; pixel centres
+    scale about the image edges (pixel i covers [i, i + 1))."""
+    sx, sy = new_size[0] / size[0], new_size[1] / size[1]
+    S = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
+    return S @ K
 
 class CameraFileError(ValueError):
     """A camera or intrinsics file is missing, unreadable or has an invalid field; the message names both."""
@@ -281,9 +289,8 @@ class Camera:
             return self
         if width <= 0 or height <= 0:
             raise ValueError(f"camera {self.name!r}: width and height must be positive, got {width}x{height}")
-        sx, sy = width / self.width, height / self.height
-        S = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
-        return Camera(self.name, S @ self.K, self.world_to_camera, width, height, self.metadata)
+        K = resized_intrinsics(self.K, (self.width, self.height), (width, height))
+        return Camera(self.name, K, self.world_to_camera, width, height, self.metadata)
 
     # ------------------------------------------------------------------ MuJoCo export
 

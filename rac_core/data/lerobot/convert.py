@@ -11,16 +11,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 
+from rac_core.camera import resized_intrinsics
 from rac_core.data.collect import LOCK_NAME, prepare_out_dir
 from rac_core.data.lerobot.episode import episode_seed, rac_episode
 from rac_core.data.lerobot.format import (
@@ -39,6 +31,7 @@ from rac_core.data.lerobot.masks import (
 )
 from rac_core.data.lerobot.reader import LerobotReader
 from rac_core.data.lerobot.writer import LerobotWriter
+from rac_core.data.progress import count_bar
 from rac_core.data.schema import Episode
 from rac_core.data.shards import (
     SHARD_SUFFIX,
@@ -123,7 +116,7 @@ def export_lerobot(
         num_objects=first.num_objects, has_depth=first.has_depth, data_files_size_in_mb=data_files_size_in_mb,
         video_files_size_in_mb=video_files_size_in_mb, chunks_size=chunks_size,
     )
-    with writer, _progress("exporting to LeRobot", progress) as bar:
+    with writer, count_bar("exporting to LeRobot", "episodes", progress) as bar:
         task = bar.add_task("export", total=total)
         for info in infos:
             with open_shard(info.path) as shard:
@@ -257,7 +250,7 @@ def import_lerobot(
                 pending.clear()
 
             try:
-                with _progress("importing LeRobot", progress) as bar:
+                with count_bar("importing LeRobot", "episodes", progress) as bar:
                     task = bar.add_task("import", total=len(reader))
                     for position, meta in enumerate(reader.episodes):
                         record = reader.read_episode(position, keys)
@@ -305,14 +298,7 @@ def _scaled(K: np.ndarray, stored: Any, size: tuple[int, int]) -> np.ndarray:
     scales them (pixel centres about the edges)."""
     if not stored or tuple(stored) == tuple(size):
         return K
-    sx, sy = size[0] / stored[0], size[1] / stored[1]
-    S = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
-    return S @ K
+    return resized_intrinsics(K, tuple(stored), size)
 
 
-def _progress(label: str, show: bool) -> Progress:
-    return Progress(
-        TextColumn(label), BarColumn(), MofNCompleteColumn(), TextColumn("episodes"),
-        TimeElapsedColumn(), TimeRemainingColumn(), console=Console(stderr=True), disable=not show,
-    )
 

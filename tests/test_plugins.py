@@ -425,4 +425,4 @@ def test_a_built_in_that_fails_to_import_is_reported_and_skipped(monkeypatch: py
     by_name = {p.name: p for p in host.plugins}
     assert by_name["builtins.broken"].status == "failed" and "no_such_module" in by_name["builtins.broken"].error
     assert {"static", "simulator", "ra"} <= set(host.registry.names("world_model"))
-    assert host.registry.names("task") == ["pick_place", "push"]
+    assert host.registry.names("task") == ["pick_place", "push", "push_other_agent"]

@@ -12,7 +12,8 @@ Stages (each cached by :class:`~rac_core.experiments.stages.StageRunner`):
 3. ``predict`` the prediction table (world-pixel PSNR / SSIM, best of K) of every model on every
    evaluation dataset (the paper's Table 1);
 4. ``control-<target>-<world model>-<cost>`` closed-loop push episodes of every controller on
-   every target robot, on the same task instances (the paper's Table 2);
+   every target robot, on the same task instances (the paper's Table 2); another task with 2-D
+   actions (``control.task``, e.g. ``push_other_agent``) adds its name: ``...-<cost>-<task>``;
 5. with a ``pick_place`` section: ``collect-<robot>-pick_place`` grasping episodes of the source
    robots, ``train-<kind>@<robots>-pick_place`` 5-D world models and
    ``control-<target>-<world model>-<cost>-pick_place-<V>view`` pick-and-place episodes with one
@@ -89,7 +90,7 @@ def run_transfer(config: TransferConfig, stages_root: Path, console: Console | N
                 few_shot = (config.finetune.episodes, target) if choice.finetuned and config.finetune else None
                 checkpoint = None if choice.world_model == "simulator" else models[_model_name(choice.world_model, choice.pretraining, few_shot)]
                 stage = _control(runner, config, target, choice, checkpoint)
-                control.append({"robot": target, "controller": choice.label, "folder": str(stage.folder), **stage.result})
+                control.append({"robot": target, "controller": choice.label, "task": config.control.task_name, "folder": str(stage.folder), **stage.result})
     pick_place, grasping_models = _pick_place(runner, config) if config.pick_place is not None else ([], {})
     return TransferResults(
         config=config,
@@ -209,15 +210,16 @@ def _control(runner: StageRunner, config: TransferConfig, target: str, choice: C
     assert control is not None
     controller = _controller(config, target, choice, model, control.task, {"kind": choice.cost}, control.planner, [FRONT_VIEW], control.action_low,
                              control.action_high)
-    return _run_control(runner, config, f"control-{target}-{choice.stage_model}-{choice.cost}", controller, {"kind": control.task, "steps": control.steps},
-                        control.episodes, control.gifs, f"{target} {choice.label}", model)
+    task = "" if control.task_name == "push" else f"-{control.task_name}"  # push keeps the stage names it always had
+    return _run_control(runner, config, f"control-{target}-{choice.stage_model}-{choice.cost}{task}", controller, control.task_fields,
+                        control.episodes, control.gifs, f"{target} {choice.label}{task.replace('-', ' ')}", model)
 
 
-def _controller(config: TransferConfig, target: str, choice: ControllerChoice, model: Stage | None, task_name: str, cost: dict[str, Any],
-                planner: dict[str, Any], cameras: list, low: tuple[float, ...], high: tuple[float, ...],
+def _controller(config: TransferConfig, target: str, choice: ControllerChoice, model: Stage | None, task_name: str | dict[str, Any],
+                cost: dict[str, Any], planner: dict[str, Any], cameras: list, low: tuple[float, ...], high: tuple[float, ...],
                 gripper: dict[str, bool] | None = None) -> dict[str, Any]:
-    """The controller config of ``choice`` on ``target`` for ``task_name`` (``rac_core.build`` input);
-    ``gripper``: the action space's gripper options that are on."""
+    """The controller config of ``choice`` on ``target`` for the task ``task_name`` (its kind, or its
+    fields with ``kind``) (``rac_core.build`` input); ``gripper``: the action space's gripper options that are on."""
     world_model: dict[str, Any] = {"kind": choice.world_model, "action_dim": len(low)}
     if model is not None:
         world_model["checkpoint"] = model.result["checkpoint"]
@@ -243,6 +245,9 @@ def _run_control(runner: StageRunner, config: TransferConfig, name: str, control
 
     task = build_task(task_fields)  # a bad task fails before the stage starts
     settings = {"controller": controller, "task": task.name, "steps": task.steps, "episodes": episodes, "seed": config.seed}
+    fields = {k: v for k, v in task_fields.items() if k not in ("kind", "steps")}
+    if fields:  # a task's own fields change its episodes (only then: the stages of tasks at their defaults keep their keys)
+        settings["task_fields"] = fields
 
     def run_control(folder: Path) -> dict:
         from rac_core.control.episodes import environment_for, run_episodes, summarise

@@ -161,7 +161,12 @@ class ControlSettings(_Settings):
     """Zero-shot control on the target robots.
 
     Attributes:
-        task: ``push``.
+        task: a registered task kind with 2-D (dx, dy) actions (one that declares ``action_dim = 2``,
+            :class:`rac_core.sim.tasks.TaskActions`): ``push``, ``push_other_agent``, a plugin's; or
+            its config fields with ``kind`` (e.g. ``{kind: push_other_agent, exclusion_mask: false}``),
+            ``steps`` excepted (``steps`` below sets it). Pick-and-place has its own section.
+        paper: the paper's figure per controller label (e.g. ``{RA/RA: 5/5}``), shown beside the
+            measured one in the report.
         episodes: episodes per controller and robot (instances ``seed``, ``seed + 1``, ...), at
             most 10 000.
         steps: actions per episode (the paper's push: 10), at most 100.
@@ -172,7 +177,7 @@ class ControlSettings(_Settings):
         robots: the targets controlled (default: every target).
     """
 
-    task: str = "push"
+    task: str | dict[str, Any] = "push"
     episodes: int = Field(20, ge=1, le=MAX_CONTROL_EPISODES)
     steps: int = Field(10, ge=1, le=MAX_ACTIONS)
     controllers: list[ControllerChoice] = Field(default_factory=_default_controllers, min_length=1)
@@ -181,18 +186,38 @@ class ControlSettings(_Settings):
     action_high: tuple[Finite, Finite] = (0.03, 0.03)
     gifs: bool = True
     robots: list[str] | None = None
+    paper: dict[str, str] = Field(default_factory=dict)
 
     @field_validator("task")
     @classmethod
-    def _push_only(cls, task: str) -> str:
-        if task != "push":
-            raise ValueError(f"zero-shot control runs the push task (2-D actions); got {task!r}")
-        return task
+    def _task_section(cls, task: str | dict[str, Any]) -> str | dict[str, Any]:
+        if isinstance(task, dict) and "steps" in task:
+            raise ValueError("give the task's actions per episode as control.steps, not as a task field")
+        return task  # its kind and fields are checked against the installed tasks with the other kinds
 
     @model_validator(mode="after")
     def _bounds(self) -> "ControlSettings":
         _check_bounds(self.action_low, self.action_high)
         return self
+
+    @model_validator(mode="after")
+    def _paper_names_controllers(self) -> "ControlSettings":
+        labels = [c.label for c in self.controllers]
+        unknown = sorted(set(self.paper) - set(labels))
+        if unknown:
+            raise ValueError(f"paper gives figures for {unknown}, which are not among the controllers {labels}")
+        return self
+
+    @property
+    def task_name(self) -> str:
+        """The task's kind name."""
+        return self.task if isinstance(self.task, str) else str(self.task.get("kind"))
+
+    @property
+    def task_fields(self) -> dict[str, Any]:
+        """The task's section with ``kind`` and the episode length (``rac_core.build.build_task`` input)."""
+        fields = {"kind": self.task} if isinstance(self.task, str) else dict(self.task)
+        return {**fields, "steps": self.steps}
 
 
 class PickPlaceSettings(_Settings):
@@ -406,6 +431,8 @@ def _kind_problems(config: TransferConfig, registry: Registry) -> list[tuple[str
     for i, column in enumerate(config.variants):
         found = validate_component("robot", {"kind": column.robot, "variant": column.variant}, registry, prefix=f"variants.{i}")[1]
         problems += [(path.replace(f"variants.{i}.kind", f"variants.{i}.robot"), message) for path, message in found]
+    if config.control is not None:
+        problems += _control_task_problems(config.control, registry)
     for name in ("control", "pick_place"):
         section = getattr(config, name)
         if section is None:
@@ -417,6 +444,37 @@ def _kind_problems(config: TransferConfig, registry: Registry) -> list[tuple[str
         problems += _view_cost_problems(config.pick_place, registry)
         problems += _grasp_problems(config, registry)
     return problems
+
+
+def _control_task_problems(control: ControlSettings, registry: Registry) -> list[tuple[str, str]]:
+    """Problems of ``control.task``: a kind that is not installed, fields its config refuses, or a
+    task without 2-D (dx, dy) actions (the section plans those)."""
+    section = {k: v for k, v in control.task_fields.items() if k != "steps"}
+    problems = validate_component("task", section, registry, prefix="control.task")[1]
+    if problems:
+        return problems
+    dim = _action_dim(section, registry)
+    if dim == 2:  # and control.steps must suit its config (a task of a fixed length has no steps field)
+        return validate_component("task", control.task_fields, registry, prefix="control.task")[1]
+    name = control.task_name
+    takes = f"takes {dim}-D actions" if dim is not None else "does not declare its actions (action_dim, see rac_core.sim.tasks.TaskActions)"
+    others = [n for n in registry.names("task") if _action_dim(n, registry) == 2]
+    hint = "; pick-and-place runs in the pick_place section" if name == "pick_place" else ""
+    message = (f"task {name!r} {takes}, but the control section plans 2-D (dx, dy) actions: give a task with 2-D actions "
+               f"({', '.join(others) or 'none is installed'}){hint}")
+    return [("control.task", message)]
+
+
+def _action_dim(task: str | dict[str, Any], registry: Registry) -> int | None:
+    """The action size a task declares (``TaskActions.action_dim``), None when it declares none or cannot be built."""
+    from rac_core.build import build_task
+    from rac_core.sim.tasks import TaskActions
+
+    try:
+        built = build_task(task, registry)
+    except Exception:  # noqa: BLE001 - a plugin's task that fails to build is reported by its own section
+        return None
+    return int(built.action_dim) if isinstance(built, TaskActions) else None
 
 
 def _view_cost_problems(pick_place: PickPlaceSettings, registry: Registry) -> list[tuple[str, str]]:

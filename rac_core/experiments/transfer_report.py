@@ -83,7 +83,7 @@ def paired_rows(rows: list[dict]) -> list[list[str]]:
     instances both ran: the 2 x 2 counts and the exact McNemar p of the discordant pairs."""
     out = []
     for ref in (r for r in rows if r["controller"] == REFERENCE):
-        task = f"pick-and-place, {ref['views']} view(s)" if "views" in ref else "push"
+        task = f"pick-and-place, {ref['views']} view(s)" if "views" in ref else ref.get("task", "push")
         first = _outcomes(ref)
         for other in rows:
             if other is ref or other["robot"] != ref["robot"] or other.get("views") != ref.get("views"):
@@ -122,8 +122,19 @@ def write_transfer_report(results: TransferResults, folder: Path, title: str, mi
         assert control is not None
         planner = ", ".join(f"{k} {v}" for k, v in control.planner.items())
         report.heading("Zero-shot control")
-        report.table(SUCCESS_HEADER, success_rows(results), caption=f"{control.task}, {control.episodes} episodes per controller on the same instances; planner: {planner}")
-        report.figure(plot_success_rates(results.control, f"zero-shot {control.task}"), "success_control", caption="success rate with its 95% Wilson interval")
+        fields = {k: v for k, v in control.task_fields.items() if k not in ("kind", "steps")}
+        if control.task_name != "push" or fields:
+            given = f" with {', '.join(f'`{k}: {v}`' for k, v in fields.items())}" if fields else ""
+            report.paragraph(f"Task `{control.task_name}`{given}: {_task_description(control.task_name)}.")
+        header, rows = SUCCESS_HEADER, success_rows(results)
+        caption = (f"{control.task_name}, {control.episodes} episodes per controller on the same instances "
+                   f"(seeds {config.seed}-{config.seed + control.episodes - 1}); planner: {planner}")
+        if control.paper:
+            header = [*header, "paper"]
+            rows = [[*cells, control.paper.get(row["controller"], "-")] for cells, row in zip(rows, results.control)]
+            caption += "; paper: the paper's figure for that controller (its own setting and instances)"
+        report.table(header, rows, caption=caption)
+        report.figure(plot_success_rates(results.control, f"zero-shot {control.task_name}"), "success_control", caption="success rate with its 95% Wilson interval")
     if results.pick_place:
         pp = config.pick_place
         assert pp is not None
@@ -214,7 +225,7 @@ def summary_lines(results: TransferResults, title: str) -> list[str]:
     """One line per figure (each controller's success rate, each model's world PSNR per dataset)
     with date, commit and machine, for an experiment's results file."""
     stamp = machine_line()
-    push = results.config.control.task if results.config.control else ""
+    push = results.config.control.task_name if results.config.control else ""
     lines = []
     for row in [*results.control, *results.pick_place]:
         low, high = row["success_ci95"]
@@ -251,7 +262,9 @@ def _episodes(report: Report, row: dict) -> None:
     paths = sorted(folder.glob("episode-*.npz"))[:_EXAMPLES]
     if not paths:
         return
-    task = f" (pick-and-place, {row['views']} view(s))" if "views" in row else ""
+    other = row.get("task", "push") if "views" not in row else "pick_place"
+    task = f" (pick-and-place, {row['views']} view(s))" if "views" in row else ("" if other == "push" else f" ({other})")
+    goal_caption = "goal (object only)" if other in ("push", "pick_place") else "goal"
     report.heading(f"{row['controller']} on {row['robot']}{task}", level=3)
     for path in paths:
         episode = json.loads(path.with_suffix(".json").read_text())
@@ -261,11 +274,18 @@ def _episodes(report: Report, row: dict) -> None:
         outcome = "success" if episode["success"] else "failure"
         name = f"{row['robot']}_{row['controller']}{'_pp' + str(row['views']) if 'views' in row else ''}_{path.stem}".replace("/", "-").replace("+", "plus")
         report.gallery(
-            [(_row_of_views(start), "start"), (_row_of_views(goal), "goal (object only)"), (_row_of_views(end), f"end: {outcome}, {100 * episode['final_distance']:.1f} cm")],
+            [(_row_of_views(start), "start"), (_row_of_views(goal), goal_caption), (_row_of_views(end), f"end: {outcome}, {100 * episode['final_distance']:.1f} cm")],
             name,
             scale=4,
         )
         report.gif(episode_gif_frames(pictures, scale=1), f"{name}_gif", caption=f"{path.stem}: observation with the goal blended in | goal", scale=4, fps=3)
+
+
+def _task_description(name: str) -> str:
+    """The registered one-line description of task ``name`` (its name when it has none)."""
+    from rac_core.plugins import get_registry
+
+    return get_registry().get("task", name).description or name
 
 
 def _row_of_views(images: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ batches share one MuJoCo model, its data and its state layout.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -33,7 +34,7 @@ from rac_core.robot.spec import RobotSpec  # noqa: E402
 from rac_core.robot.variants import RobotVariant  # noqa: E402
 from rac_core.sim.ik import ArmIK, clip_target  # noqa: E402
 from rac_core.sim.motion import JointMotion  # noqa: E402
-from rac_core.sim.render import SceneRenderer  # noqa: E402
+from rac_core.sim.render import Capsule, SceneRenderer  # noqa: E402
 from rac_core.sim.scene import Scene, SceneConfig, build_scene  # noqa: E402
 
 __all__ = ["EnvObservation", "SimState", "Simulation", "TabletopEnv"]
@@ -430,6 +431,20 @@ class TabletopEnv:
             self.set_object_poses(object_poses, d)
         _update_kinematics(self.model, d)
         return self.renderer.render_world(d)
+
+    def render_world_with(self, object_poses: np.ndarray | None, capsules: Sequence[Capsule]) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`render_world` with ``capsules`` drawn in: images ``[V, H, W, 3]`` and the capsules'
+        pixels ``[V, H, W]`` bool (:meth:`SceneRenderer.render_world_with`).
+
+        The capsules exist in this render only, never in the model: goal images can show another
+        agent (:mod:`rac_core.sim.other_agent`) that no episode's physics or observation contains.
+        """
+        d = self._render_data
+        d.qpos[:] = self.data.qpos
+        if object_poses is not None:
+            self.set_object_poses(object_poses, d)
+        _update_kinematics(self.model, d)
+        return self.renderer.render_world_with(d, capsules)
 
 
 def _update_kinematics(model: mujoco.MjModel, data: mujoco.MjData) -> None:

@@ -7,6 +7,11 @@ renders rasterise every other geom identically, so their depth buffers agree bit
 where a robot surface is nearest. This equals MuJoCo's segmentation rendering (tested) at a fraction
 of its cost, since segmentation redraws the robot.
 
+Goal images may also show things that are not in the model at all (:meth:`SceneRenderer.render_world_with`):
+:class:`Capsule` primitives are appended to the render's scene after MuJoCo has filled it from the
+model, so they have no body, no joint and no collision, and the physics never sees them; their
+pixels come from MuJoCo's segmentation rendering of that same scene.
+
 Antialiasing is supersampling: each view is drawn at ``k`` times its resolution without MSAA and
 box-filtered down (RGB and depth averaged, a mask pixel set where the robot covers at least half of
 its samples). With Mesa's software rasteriser MSAA costs 2.5-3x a plain render at 64 x 48; 2x2
@@ -16,6 +21,7 @@ supersampling costs about 1.2-1.5x and gives the same 4 samples per pixel.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -26,7 +32,7 @@ import numpy as np  # noqa: E402
 
 from rac_core.sim.scene import ROBOT_GROUP, Scene  # noqa: E402
 
-__all__ = ["Frames", "SceneRenderer"]
+__all__ = ["Capsule", "Frames", "SceneRenderer"]
 
 
 @dataclass(frozen=True)
@@ -42,6 +48,24 @@ class Frames:
     images: np.ndarray
     masks: np.ndarray | None
     depth: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class Capsule:
+    """A capsule drawn into one render only (:meth:`SceneRenderer.render_world_with`): not part of the
+    MuJoCo model, so nothing collides with it and no state holds it.
+
+    Attributes:
+        start: (x, y, z) centre of one cap, world frame, metres.
+        end: (x, y, z) centre of the other cap.
+        radius: metres, positive.
+        rgba: colour, each channel in [0, 1].
+    """
+
+    start: tuple[float, float, float]
+    end: tuple[float, float, float]
+    radius: float
+    rgba: tuple[float, float, float, float]
 
 
 class SceneRenderer:
@@ -132,6 +156,71 @@ class SceneRenderer:
             images[v] = self._downsample_rgb()
         return images
 
+    def render_world_with(self, data: mujoco.MjData, capsules: Sequence[Capsule]) -> tuple[np.ndarray, np.ndarray]:
+        """Images ``[V, H, W, 3]`` of ``data`` with the robot hidden and ``capsules`` drawn in, and the
+        capsules' pixels ``[V, H, W]`` bool.
+
+        Outside the capsules' pixels the images equal :meth:`render_world`'s exactly: the capsules are
+        appended to the same scene, and without shadows they change no other sample. The pixels are
+        MuJoCo's segmentation rendering of that scene at the supersampled resolution; a pixel is the
+        capsules' when any of its samples shows one, since the box filter blends a capsule into every
+        pixel it touches (a pixel only partly covered is not the world's colour either).
+
+        Raises:
+            ValueError: a capsule with a non-positive or non-finite radius or end point, or more
+                capsules than the scene has room for.
+        """
+        for capsule in capsules:
+            ends = np.array([capsule.start, capsule.end], dtype=np.float64)
+            if ends.shape != (2, 3) or not np.isfinite(ends).all() or not (np.isfinite(capsule.radius) and capsule.radius > 0):
+                raise ValueError(f"a capsule needs finite (x, y, z) ends and a positive radius, got {capsule}")
+        V = len(self._camera_ids)
+        images = np.empty((V, self.height, self.width, 3), dtype=np.uint8)
+        masks = np.empty((V, self.height, self.width), dtype=bool)
+        scene = self._scene
+        self._gl.make_current()
+        for v, camera_id in enumerate(self._camera_ids):
+            self._camera.fixedcamid = camera_id
+            mujoco.mjv_updateScene(self.model, data, self._no_robot, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL.value, scene)
+            first = self._add_capsules(capsules)
+            mujoco.mjr_render(self._rect, scene, self._context)
+            mujoco.mjr_readPixels(self._rgb, None, self._rect, self._context)
+            images[v] = self._downsample_rgb()
+            segment, idcolor = mujoco.mjtRndFlag.mjRND_SEGMENT, mujoco.mjtRndFlag.mjRND_IDCOLOR
+            scene.flags[segment], scene.flags[idcolor] = 1, 1
+            try:
+                mujoco.mjr_render(self._rect, scene, self._context)
+            finally:
+                scene.flags[segment], scene.flags[idcolor] = 0, 0
+            mujoco.mjr_readPixels(self._rgb, None, self._rect, self._context)
+            masks[v] = self._downsample_any(self._segment_ids() >= first)
+        return images, masks
+
+    def _add_capsules(self, capsules: Sequence[Capsule]) -> int:
+        """Append ``capsules`` to the filled scene; returns the segmentation id of the first."""
+        scene = self._scene
+        first = scene.ngeom
+        if first + len(capsules) > scene.maxgeom:
+            raise ValueError(f"the render scene holds {scene.maxgeom} geoms; {first} are in use, {len(capsules)} capsules do not fit")
+        for capsule in capsules:
+            geom = scene.geoms[scene.ngeom]
+            capsule_type = mujoco.mjtGeom.mjGEOM_CAPSULE
+            mujoco.mjv_initGeom(geom, capsule_type, np.zeros(3), np.zeros(3), np.eye(3).ravel(), np.asarray(capsule.rgba, dtype=np.float32))
+            mujoco.mjv_connector(geom, capsule_type, float(capsule.radius), np.asarray(capsule.start, dtype=np.float64),
+                                 np.asarray(capsule.end, dtype=np.float64))
+            geom.category = mujoco.mjtCatBit.mjCAT_DECOR.value
+            geom.segid = scene.ngeom  # MuJoCo numbers the model's geoms 0 .. ngeom - 1 the same way
+            scene.ngeom += 1
+        return first
+
+    def _segment_ids(self) -> np.ndarray:
+        """Segmentation ids ``[H*s, W*s]`` (image rows) of the last segmentation render; -1 where nothing was drawn.
+
+        With ``mjRND_IDCOLOR`` MuJoCo writes ``segid + 1`` as little-endian RGB (0: background).
+        """
+        rgb = self._rgb[::-1].astype(np.int32)
+        return rgb[..., 0] + (rgb[..., 1] << 8) + (rgb[..., 2] << 16) - 1
+
     def _draw(self, data: mujoco.MjData, camera_id: int, option: mujoco.MjvOption) -> None:
         self._camera.fixedcamid = camera_id
         mujoco.mjv_updateScene(self.model, data, option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL.value, self._scene)
@@ -162,3 +251,8 @@ class SceneRenderer:
             for j in range(s):
                 count += samples[i::s, j::s]
         return count * 2 >= s * s
+
+    def _downsample_any(self, hit: np.ndarray) -> np.ndarray:
+        """``[H*s, W*s]`` bool samples (image rows) -> ``[H, W]``: True where any sample of a pixel is."""
+        s = self.supersample
+        return hit.reshape(self.height, s, self.width, s).any(axis=(1, 3))

@@ -14,7 +14,7 @@ from rac_core.robot.spec import RobotSpec
 from rac_core.sim.env import EnvObservation, TabletopEnv
 from rac_core.sim.scene import SceneConfig
 
-__all__ = ["Task", "TaskInstance"]
+__all__ = ["Task", "TaskActions", "TaskInstance"]
 
 
 class TaskInstance(Protocol):
@@ -77,3 +77,15 @@ class Task(Protocol):
     def success(self, observation: EnvObservation, instance: TaskInstance) -> bool:
         """The task's success criterion."""
         ...
+
+
+@runtime_checkable
+class TaskActions(Protocol):
+    """A task that says which actions it takes (optional beside :class:`Task`): the transfer
+    experiment's ``control`` section plans 2-D actions and runs only tasks that declare them.
+
+    Attributes:
+        action_dim: 2 for (dx, dy) at the push height, 5 for (dx, dy, dz, dyaw, gripper).
+    """
+
+    action_dim: int

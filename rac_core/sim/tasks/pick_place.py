@@ -122,6 +122,7 @@ class PickPlaceTask:
     """Samples pick-and-place instances, sets them up, gives their three goals and measures success."""
 
     name = "pick_place"
+    action_dim = 5  # (dx, dy, dz, dyaw, gripper) (TaskActions)
 
     def __init__(self, config: PickPlaceTaskConfig | None = None) -> None:
         self.config = config or PickPlaceTaskConfig()

@@ -76,6 +76,7 @@ class PushTask:
     """Samples push instances, sets them up in an environment, and measures success."""
 
     name = "push"
+    action_dim = 2  # (dx, dy) at the push height (TaskActions)
 
     def __init__(self, config: PushTaskConfig | None = None) -> None:
         self.config = config or PushTaskConfig()

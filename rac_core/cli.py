@@ -261,6 +261,7 @@ def collect_command(
     length: int = typer.Option(30, min=2, help="Frames per episode."),
     xy_sigma: float = typer.Option(0.035, help="Std of (dx, dy) per action, metres."),
     correlation: float = typer.Option(0.0, min=0.0, max=0.99, help="AR(1) coefficient of the actions (0: independent)."),
+    start_yaw: float = typer.Option(0.0, min=0.0, max=3.14159, help="Start yaws uniform in +-this, radians (1.5708 covers the push task's starts)."),
     scene: Path | None = typer.Option(None, help="YAML scene config (objects, cameras)."),
     variant: Path | None = typer.Option(None, help="YAML robot variant (colour, link_scale)."),
     depth: bool = typer.Option(False, help="Also record depth images."),
@@ -281,7 +282,7 @@ def collect_command(
     scene_config = load_model_file(SceneConfig, scene, "scene config") if scene else SceneConfig()
     variant_fields = read_yaml_mapping(variant, "robot variant", allow_empty=False) if variant else None
     spec, robot_variant = registered_spec(robot, variant_fields)
-    policy = RandomPolicyConfig(length=length, xy_sigma=xy_sigma, correlation=correlation)
+    policy = RandomPolicyConfig(length=length, xy_sigma=xy_sigma, correlation=correlation, start_yaw=start_yaw)
     maker = RandomEpisodes(spec, scene_config, policy, robot_variant, depth)
     result = collect(maker, episodes, out, episodes_per_shard=per_shard, workers=workers, shard=_shard(shard), seed=seed)
     console.print(
@@ -705,6 +706,7 @@ def robot_train_dynamics_command(
     horizon: int = typer.Option(5, min=1, help="Steps each training window is unrolled over (1: one-step)."),
     batch_size: int = typer.Option(256, min=1),
     lr: float = typer.Option(1e-3, min=0.0, help="Initial learning rate (Adam, cosine decay)."),
+    hidden: list[int] = typer.Option([128, 128], help="Hidden layer widths of the MLP; repeat for more layers (--hidden 256 --hidden 256)."),
     val_fraction: float = typer.Option(0.1, min=0.0, max=0.99, help="Share of episodes held out and scored."),
     variant: Path | None = typer.Option(None, help="YAML robot variant the episodes were recorded with."),
     seed: int = typer.Option(0),
@@ -719,7 +721,8 @@ def robot_train_dynamics_command(
 
     if out.is_dir():
         fail(f"--out {out} is a directory; give the weights file to write, e.g. {out / 'pr.pt'}")
-    settings = {"steps": steps, "horizon": horizon, "batch_size": batch_size, "lr": lr, "val_fraction": val_fraction, "seed": seed}
+    settings = {"steps": steps, "horizon": horizon, "batch_size": batch_size, "lr": lr, "hidden": tuple(hidden), "val_fraction": val_fraction,
+                "seed": seed}
     config = validate_model(DynamicsTrainConfig, settings, "<options>")
     variant_fields = read_yaml_mapping(variant, "robot variant", allow_empty=False) if variant else None
     spec, robot_variant = registered_spec(robot, variant_fields)

@@ -21,7 +21,7 @@ ROOT = Path(rac_core.__file__).parent
 # Bottom to top. A module belongs to the first layer with a prefix of its name.
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("utilities", ("rac_core.io", "rac_core.locks", "rac_core.threads", "rac_core.images", "rac_core.yaml_files", "rac_core.validation",
-                   "rac_core.stats", "rac_core.resume")),
+                   "rac_core.stats", "rac_core.resume", "rac_core.progress")),
     ("geometry", ("rac_core.camera", "rac_core.calibration")),
     ("protocols", ("rac_core.protocols", "rac_core.registry", "rac_core.hookspecs", "rac_core.occlusion", "rac_core.planning")),
     ("robots and data", ("rac_core.robot", "rac_core.data")),

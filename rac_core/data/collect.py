@@ -32,10 +32,10 @@ from typing import Any
 import numpy as np
 from rich.progress import TextColumn
 
-from rac_core.data.progress import count_bar
 from rac_core.data.schema import Episode
 from rac_core.data.shards import SHARD_SUFFIX, ShardError, ShardWriter, read_shard_info
 from rac_core.locks import folder_lock
+from rac_core.progress import count_bar
 
 __all__ = [
     "LOCK_NAME",

@@ -21,11 +21,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field
-from tqdm.auto import tqdm
+from pydantic import BaseModel, ConfigDict, Field, PositiveInt
 
 from rac_core.data.dataset import in_validation
 from rac_core.data.shards import Shard, find_shards, read_shard_infos
+from rac_core.progress import step_bar
 from rac_core.robot.arm import ArmRobot
 from rac_core.robot.learned_dynamics import ACTION_FEATURES, STATE_FEATURES, LearnedDynamics, TransitionNet
 from rac_core.robot.spec import RobotSpec
@@ -54,7 +54,7 @@ class DynamicsTrainConfig(BaseModel):
     batch_size: int = Field(256, ge=1)
     lr: float = Field(1e-3, gt=0)
     horizon: int = Field(5, ge=1)
-    hidden: tuple[int, ...] = Field((128, 128), min_length=1)
+    hidden: tuple[PositiveInt, ...] = Field((128, 128), min_length=1)
     val_fraction: float = Field(0.1, ge=0, lt=1)
     seed: int = 0
 
@@ -304,7 +304,7 @@ def fit_dynamics(
     scale = net.output_std
     losses: list[float] = []
     net.train()
-    with tqdm(total=config.steps, disable=not progress, unit="step", dynamic_ncols=True, desc="fit P_r") as bar:
+    with step_bar(config.steps, progress, desc="fit P_r") as bar:
         for step in range(config.steps):
             pick = windows[torch.randint(len(windows), (config.batch_size,), generator=generator)]
             q0, gripper, actions, q_true, _ = _gather(train, pick, config.horizon, torch.float32)
@@ -318,7 +318,7 @@ def fit_dynamics(
             bar.update()
             follow_free_cores()  # a tiny network stalls on a thread without a free core (rac_core.threads)
             if step % 50 == 0 or step == config.steps - 1:
-                bar.set_postfix(loss=f"{np.mean(losses[-50:]):.4f}")
+                bar.set_postfix(loss=f"{np.mean(losses[-50:]):.4f}", refresh=False)
     net.eval()
     dynamics = LearnedDynamics(
         net,

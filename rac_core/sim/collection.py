@@ -7,6 +7,7 @@ environment on first use (MuJoCo rendering contexts do not cross processes).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,6 +32,10 @@ class RandomPolicyConfig(BaseModel):
             motion (AR(1) with this coefficient, same marginal sigma).
         object_spread: objects are placed uniformly within this distance of the workspace centre.
         start_spread: the gripper starts uniformly within this distance of the workspace centre.
+        start_yaw: the gripper's start yaw is uniform in [-start_yaw, start_yaw] radians (0: always 0).
+            Actions are (dx, dy), so the yaw stays where it starts: a learned P_r
+            (:mod:`rac_core.robot.learned_dynamics`) only knows the yaws its data started at, and the
+            push task starts at any yaw in [-pi/2, pi/2) (give pi/2 to cover it).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -40,6 +45,7 @@ class RandomPolicyConfig(BaseModel):
     correlation: float = Field(0.0, ge=0, lt=1)
     object_spread: float = Field(0.06, ge=0)
     start_spread: float = Field(0.08, ge=0)
+    start_yaw: float = Field(0.0, ge=0, le=math.pi)
 
 
 @dataclass
@@ -111,7 +117,9 @@ class RandomEpisodes:
                 if clear:
                     break
             objects[i] = [*xy, rng.uniform(-np.pi, np.pi)]
-        start = np.array([*_disc(rng, p.start_spread), self.robot.push_height, 0.0])
+        xy = _disc(rng, p.start_spread)
+        yaw = rng.uniform(-p.start_yaw, p.start_yaw) if p.start_yaw > 0 else 0.0  # no draw at 0: earlier collections stay bit for bit
+        start = np.array([*xy, self.robot.push_height, yaw])
         _, q = env.clear_start(start, _away_from_objects(env, start[:2], objects), objects, gripper=1.0)
         return objects, q
 

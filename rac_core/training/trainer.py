@@ -25,9 +25,9 @@ import torch
 from pydantic import Field
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset
-from tqdm.auto import tqdm
 
 from rac_core.io import atomic_write_text
+from rac_core.progress import step_bar
 from rac_core.resume import ResumeError, changed_settings
 from rac_core.threads import tick as follow_free_cores
 from rac_core.training.augment import add_occluders
@@ -281,7 +281,7 @@ class _Run:
             from torch.utils.tensorboard import SummaryWriter
 
             writer = SummaryWriter(log_dir=str(self.out_dir / "tb"), purge_step=self.step or None)
-        bar = tqdm(total=config.steps, initial=self.step, disable=not (progress and main), unit="step", dynamic_ncols=True)
+        bar = step_bar(config.steps, progress and main, initial=self.step)
         history: list[dict[str, float]] = []
         window = torch.zeros(3, dtype=torch.float64)  # loss, l1, kl sums over the window
         window_steps, window_start = 0, time.perf_counter()
@@ -307,7 +307,7 @@ class _Run:
                     if writer is not None:
                         for name in ("loss", "l1", "kl", "teacher", "samples_per_s"):
                             writer.add_scalar(f"train/{name}", entry[name], self.step)
-                    bar.set_postfix(loss=f"{means[0]:.4f}", samples_s=f"{rate:.1f}")
+                    bar.set_postfix(loss=f"{means[0]:.4f}", samples_s=f"{rate:.1f}", refresh=False)
                     window.zero_()
                     window_steps, window_start = 0, time.perf_counter()
                 if writer is not None and (self.step % config.image_every == 0 or self.step == 1):

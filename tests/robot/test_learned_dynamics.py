@@ -288,6 +288,17 @@ def test_train_dynamics_command(shard: Path, tmp_path: Path) -> None:
     assert missing.exit_code == 1 and f"error: {tmp_path / 'nope'}: no such shard file or folder" in missing.output
 
 
+def test_train_dynamics_command_takes_the_hidden_widths(shard: Path, tmp_path: Path) -> None:
+    out = tmp_path / "pr.pt"
+    runner = CliRunner()
+    args = ["robot", "train-dynamics", "--robot", "franka", "--data", str(shard), "--out", str(out), "--steps", "2", "--val-fraction", "0"]
+    result = runner.invoke(app, [*args, "--hidden", "32", "--hidden", "16", "--hidden", "8"], env={"RAC_DEBUG": ""})
+    assert result.exit_code == 0, result.output
+    assert load_dynamics(out).net.hidden == (32, 16, 8)
+    zero = runner.invoke(app, [*args, "--hidden", "0"], env={"RAC_DEBUG": ""})
+    assert zero.exit_code == 1 and "hidden" in zero.output and "greater than 0" in zero.output, zero.output
+
+
 # ---------------------------------------------------------------------------------------------- the contract
 
 

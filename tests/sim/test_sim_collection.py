@@ -27,3 +27,20 @@ def test_collection_round_trips(tmp_path: Path) -> None:
         np.testing.assert_array_equal(sample["states"].numpy(), episode.ee_state)
         np.testing.assert_array_equal(sample["actions"].numpy(), episode.actions)
         assert sample["robot"] == "so101"
+
+
+def test_start_yaw_spreads_the_start_and_keeps_it_through_the_episode() -> None:
+    """``start_yaw`` draws each start's yaw from [-start_yaw, start_yaw]; (dx, dy) actions leave it
+    there. At 0 no yaw is drawn: the starts are those of a policy without the field."""
+    spec, variant = registered_spec("franka")
+    spread = RandomEpisodes(spec, policy=RandomPolicyConfig(length=3, start_yaw=np.pi / 2), variant=variant)
+    yaws = np.array([spread(seed).ee_pose[:, 3] for seed in range(6)])  # [episodes, frames]
+    assert np.all(np.abs(yaws[:, 0]) <= np.pi / 2 + 0.02), yaws[:, 0]
+    assert np.ptp(yaws[:, 0]) > 0.5, f"six starts should spread over the range, got yaws {yaws[:, 0]}"
+    np.testing.assert_allclose(yaws, yaws[:, :1].repeat(3, axis=1), atol=0.05)
+
+    plain = RandomEpisodes(spec, policy=RandomPolicyConfig(length=2), variant=variant)
+    zero = RandomEpisodes(spec, policy=RandomPolicyConfig(length=2, start_yaw=0.0), variant=variant)
+    first, second = plain(3), zero(3)
+    np.testing.assert_array_equal(first.joints, second.joints)
+    assert abs(float(first.ee_pose[0, 3])) < 0.02

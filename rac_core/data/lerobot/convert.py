@@ -31,7 +31,6 @@ from rac_core.data.lerobot.masks import (
 )
 from rac_core.data.lerobot.reader import LerobotReader
 from rac_core.data.lerobot.writer import LerobotWriter
-from rac_core.data.progress import count_bar
 from rac_core.data.schema import Episode
 from rac_core.data.shards import (
     SHARD_SUFFIX,
@@ -41,6 +40,7 @@ from rac_core.data.shards import (
     read_shard_info,
 )
 from rac_core.locks import folder_lock
+from rac_core.progress import count_bar
 
 __all__ = ["LerobotExport", "LerobotImport", "export_lerobot", "import_lerobot"]
 

@@ -15,7 +15,6 @@ import numpy as np
 
 from rac_core.camera import Camera
 from rac_core.data.collect import LOCK_NAME, prepare_out_dir
-from rac_core.data.progress import count_bar
 from rac_core.data.robonet.format import ROBONET_SUFFIX, RobonetTrajectory
 from rac_core.data.robonet.mapping import _episode
 from rac_core.data.robonet.masks import MaskProvider, MasksMode, NpzMasks, _calibration_source, _mask_source, fit_masks
@@ -23,6 +22,7 @@ from rac_core.data.robonet.reader import _checked_size, read_robonet_trajectory
 from rac_core.data.schema import Episode
 from rac_core.data.shards import SHARD_SUFFIX, ShardWriter
 from rac_core.locks import folder_lock
+from rac_core.progress import count_bar
 
 _SHARD_PREFIX = "robonet-"
 

@@ -345,6 +345,27 @@ def test_masks_from_npz_and_calibration_from_a_camera_file(tmp_path: Path) -> No
     np.testing.assert_allclose(converted.intrinsics[0], camera.K)
 
 
+def test_mask_files_at_the_stored_size_are_resized_and_bad_ones_named(tmp_path: Path) -> None:
+    root = write_v30(tmp_path / "ds")
+    masks = tmp_path / "masks"
+    masks.mkdir()
+    for episode, L in enumerate(LENGTHS):  # integer 0/1 masks at the stored size, converted at half: resized nearest-neighbour
+        left = np.zeros((L, H, W), dtype=np.uint8)
+        left[..., : W // 2] = 1
+        np.savez(masks / f"episode_{episode:06d}.npz", top=left)
+    result = import_lerobot(root, tmp_path / "shards", mapping=SO100, masks=masks, image_size=(W // 2, H // 2), progress=False)
+    converted = read_episode(result.shards[0], 0).masks[:, 0]
+    assert converted.shape[1:] == (H // 2, W // 2) and converted[..., : W // 4].all() and not converted[..., W // 4 :].any()
+
+    bad = masks / "episode_000001.npz"
+    np.savez(bad, top=np.full((LENGTHS[1], H, W), 2, dtype=np.uint8))
+    with pytest.raises(LerobotFormatError, match=r"episode 1: robot masks from .*masks: robot masks must be bool or 0/1 integers"):
+        import_lerobot(root, tmp_path / "shards2", mapping=SO100, masks=masks, progress=False)
+    bad.write_bytes(b"not a zip archive")
+    with pytest.raises(LerobotFormatError, match=r"episode_000001\.npz: unreadable mask archive"):
+        import_lerobot(root, tmp_path / "shards3", mapping=SO100, masks=masks, progress=False)
+
+
 # ---------------------------------------------------------------------------------------------- refusals
 
 

@@ -6,18 +6,17 @@ they are an explicit input (a folder of ``.npz`` files or a callable), and all-F
 
 from __future__ import annotations
 
-import zipfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-import cv2
 import numpy as np
 
 from rac_core.camera import Camera
 from rac_core.data.lerobot.format import LerobotFormatError
 from rac_core.data.lerobot.reader import LerobotEpisode
+from rac_core.data.mask_files import binary_masks, mask_archive
 
 __all__ = ["CalibrationMode", "MaskProvider", "MasksMode", "NpzMasks", "fit_masks"]
 
@@ -42,18 +41,13 @@ class NpzMasks:
         path = Path(self.folder) / f"episode_{episode.meta.index:06d}.npz"
         if not path.is_file():
             raise LerobotFormatError(f"{path}: no mask file for episode {episode.meta.index} (robot masks from a folder need one per episode)")
-        try:
-            with np.load(path, allow_pickle=False) as archive:
-                arrays = []
-                for view in views:
-                    key = view if view in archive.files else ("masks" if len(views) == 1 and "masks" in archive.files else None)
-                    if key is None:
-                        raise LerobotFormatError(f"{path}: no array named {view!r}; it holds {sorted(archive.files)}")
-                    arrays.append(archive[key])
-        except (OSError, ValueError, zipfile.BadZipFile) as exc:
-            if isinstance(exc, LerobotFormatError):
-                raise
-            raise LerobotFormatError(f"{path}: unreadable mask archive: {exc}") from None
+        with mask_archive(path, LerobotFormatError) as archive:
+            arrays = []
+            for view in views:
+                key = view if view in archive.files else ("masks" if len(views) == 1 and "masks" in archive.files else None)
+                if key is None:
+                    raise LerobotFormatError(f"{path}: no array named {view!r}; it holds {sorted(archive.files)}")
+                arrays.append(archive[key])
         shapes = {a.shape for a in arrays}
         if len(shapes) != 1:
             raise LerobotFormatError(f"{path}: the views' masks have different shapes {sorted(shapes)}")
@@ -75,14 +69,7 @@ def fit_masks(masks: np.ndarray, length: int, size: tuple[int, int], stored: tup
     if masks.ndim != 4 or masks.shape[0] != length or masks.shape[1] != views or masks.shape[2:] not in sizes:
         wanted = " or ".join(f"[{length}, {views}, {h}, {w}]" for h, w in sorted(sizes))
         raise LerobotFormatError(f"{where}: robot masks must be {wanted} (L, V, H, W), got shape {list(masks.shape)}")
-    if masks.dtype != np.bool_:
-        if masks.dtype.kind not in "iu" or not np.isin(masks, (0, 1)).all():
-            raise LerobotFormatError(f"{where}: robot masks must be bool or 0/1 integers, got dtype {masks.dtype}")
-        masks = masks.astype(bool)
-    if masks.shape[2:] != (H, W):
-        resized = [cv2.resize(m.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST) for m in masks.reshape(-1, *masks.shape[2:])]
-        masks = np.stack(resized).reshape(length, views, H, W).astype(bool)
-    return masks
+    return binary_masks(masks, size, where, LerobotFormatError)
 
 
 def mask_source(masks: str | Path | MaskProvider, dataset_has_masks: bool) -> tuple[MasksMode, MaskProvider | None, str]:

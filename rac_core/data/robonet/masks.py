@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-import cv2
 import numpy as np
 
 from rac_core.camera import Camera
+from rac_core.data.mask_files import binary_masks, mask_archive
 from rac_core.data.robonet.format import RobonetFormatError, RobonetTrajectory
 
 MaskProvider = Callable[["RobonetTrajectory"], np.ndarray]
@@ -36,17 +35,12 @@ class NpzMasks:
             raise RobonetFormatError(
                 f"{path}: no mask file for {trajectory.path.name} (robot masks from a folder need one <name>.npz per RoboNet file)"
             )
-        try:
-            with np.load(path, allow_pickle=False) as archive:
-                keys = [f"cam{trajectory.camera}", "masks"]
-                key = next((k for k in keys if k in archive.files), None)
-                if key is None:
-                    raise RobonetFormatError(f"{path}: no array named {keys[0]!r} or 'masks'; it holds {sorted(archive.files)}")
-                masks = archive[key]
-        except (OSError, ValueError, zipfile.BadZipFile) as exc:
-            if isinstance(exc, RobonetFormatError):
-                raise
-            raise RobonetFormatError(f"{path}: unreadable mask archive: {exc}") from None
+        with mask_archive(path, RobonetFormatError) as archive:
+            keys = [f"cam{trajectory.camera}", "masks"]
+            key = next((k for k in keys if k in archive.files), None)
+            if key is None:
+                raise RobonetFormatError(f"{path}: no array named {keys[0]!r} or 'masks'; it holds {sorted(archive.files)}")
+            masks = archive[key]
         return fit_masks(masks, trajectory, f"{path}[{key}]")
 
 
@@ -63,13 +57,7 @@ def fit_masks(masks: Any, trajectory: RobonetTrajectory, where: str) -> np.ndarr
     if masks.ndim != 3 or masks.shape[0] != T or masks.shape[1:] not in sizes:
         wanted = " or ".join(f"[{T}, {h}, {w}]" for h, w in sorted(sizes))
         raise RobonetFormatError(f"{where}: robot masks must be {wanted} (T, H, W), got shape {list(masks.shape)}")
-    if masks.dtype != np.bool_:
-        if masks.dtype.kind not in "iu" or not np.isin(masks, (0, 1)).all():
-            raise RobonetFormatError(f"{where}: robot masks must be bool or 0/1 integers, got dtype {masks.dtype}")
-        masks = masks.astype(bool)
-    if masks.shape[1:] != (H, W):
-        masks = np.stack([cv2.resize(m.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST) for m in masks]).astype(bool)
-    return masks
+    return binary_masks(masks, (W, H), where, RobonetFormatError)
 
 
 def _mask_source(robot_masks: str | Path | MaskProvider) -> tuple[MasksMode, MaskProvider | None, str]:

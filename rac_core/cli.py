@@ -308,29 +308,61 @@ def _report(result, out: Path) -> None:
 
 @app.command("train")
 def train_command(
-    data: list[Path] = typer.Option(..., "--data", "-d", help="Dataset folder; repeat to mix robots."),
+    data: list[Path] = typer.Option(..., "--data", "-d", help="Dataset folder; repeat to mix robots (cyclegan: TARGET then SOURCE)."),
     out: Path = typer.Option(..., "--out", "-o", help="Run folder (an existing run there is resumed)."),
-    kind: str = typer.Option("ra", help="World model kind: ra, vf or vf_state."),
-    preset: str = typer.Option("cpu", help="Network size preset: cpu or paper."),
-    steps: int = typer.Option(20_000, min=1, help="Total optimizer steps."),
-    batch_size: int = typer.Option(16, min=1),
-    action_dim: int = typer.Option(2, min=1, help="Action dimensions used (2: push dx, dy)."),
+    kind: str = typer.Option("ra", help="World model kind: ra, vf or vf_state; cyclegan trains the CycleGAN translator."),
+    preset: str = typer.Option("cpu", help="Network size preset: cpu or paper (not for cyclegan)."),
+    steps: int | None = typer.Option(None, min=1, help="Total optimizer steps (default 20 000; cyclegan 5 000)."),
+    batch_size: int | None = typer.Option(None, min=1, help="Samples per step (default 16; cyclegan 1 frame per domain)."),
+    action_dim: int = typer.Option(2, min=1, help="Action dimensions used (2: push dx, dy; not for cyclegan)."),
     config: Path | None = typer.Option(None, help="YAML with any further training settings."),
     device: str = typer.Option("cpu"),
     seed: int = typer.Option(0),
 ) -> None:
-    """Train a world model on collected data (Adam 3e-4, scheduled sampling, KL 1e-4)."""
+    """Train a world model on collected data (Adam 3e-4, scheduled sampling, KL 1e-4), or a CycleGAN translator."""
     _use_threads()
-    from rac_core.training import TrainConfig, train
     from rac_core.validation import validate_model
     from rac_core.yaml_files import read_yaml_mapping
 
     extra = read_yaml_mapping(config, "training config") if config else {}
-    settings = {"kind": kind, "preset": preset, "steps": steps, "batch_size": batch_size, "action_dim": action_dim,
-                "device": device, "seed": seed, **extra}
+    if kind == "cyclegan":
+        sizes = {"steps": steps, "batch_size": batch_size}
+        settings = {**{k: v for k, v in sizes.items() if v is not None}, "device": device, "seed": seed, **extra}
+        _train_cyclegan(data, out, settings, str(config) if config else "<options>")
+        return
+    from rac_core.training import TrainConfig, train
+
+    settings = {"kind": kind, "preset": preset, "steps": 20_000 if steps is None else steps, "batch_size": 16 if batch_size is None else batch_size,
+                "action_dim": action_dim, "device": device, "seed": seed, **extra}
     train_config = validate_model(TrainConfig, settings, str(config) if config else "<options>")
     datasets, prints = _datasets(data, train_config.n_future, train_config.action_dim)
     _report(train(train_config, datasets, out, fingerprint=prints), out)
+
+
+def _train_cyclegan(data: list[Path], out: Path, settings: dict[str, Any], source: str) -> None:
+    """``rac train --kind cyclegan``: the translator from the first --data folder's robot to the second's."""
+    from rac_core.training.cyclegan import CycleGANTrainConfig, describe_robots, domain_robot, train_cyclegan
+    from rac_core.validation import validate_model
+
+    if len(data) != 2:
+        fail(
+            f"--kind cyclegan takes exactly two --data folders, the robot to translate (test-time, domain A) "
+            f"then the robot whose look it takes (train-time, domain B); got {len(data)}"
+        )
+    config = validate_model(CycleGANTrainConfig, settings, source)
+    robots = {"a": domain_robot(data[0], "A"), "b": domain_robot(data[1], "B")}
+    console.print(f"cyclegan: {describe_robots(robots)} ({data[0]} -> {data[1]})", soft_wrap=True)
+    result = train_cyclegan(config, data[0], data[1], out)
+    console.print(
+        f"{out}: cyclegan at step {result.step}, generator loss {result.losses['generators']:.4f}, "
+        f"discriminator loss {result.losses['discriminators']:.4f}, {result.seconds_per_step:.3f} s/step; "
+        f"checkpoint {result.checkpoint}",
+        soft_wrap=True,
+    )
+    if result.quality is None:
+        console.print(f"no held-out episodes in one of the folders (val_fraction {config.val_fraction}): no quality figures or grid", soft_wrap=True)
+    else:
+        console.print(f"held-out frames: {result.quality.describe()}; wrote {result.grid} and {out / 'quality.json'}", soft_wrap=True)
 
 
 @app.command("finetune")

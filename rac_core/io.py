@@ -8,13 +8,13 @@ import stat
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Iterator
+from typing import TYPE_CHECKING, Any, Iterator
 
 if TYPE_CHECKING:
     import numpy as np
     from matplotlib.figure import Figure
 
-__all__ = ["atomic_path", "atomic_write_text", "atomic_write_bytes", "read_small_text", "TextFileError", "encode_gif", "encode_png", "figure_png"]
+__all__ = ["atomic_path", "atomic_write_text", "atomic_write_bytes", "read_small_text", "TextFileError", "encode_gif", "encode_png", "figure_png", "read_weights_only"]
 
 
 @contextmanager
@@ -172,3 +172,39 @@ def figure_png(figure: Figure) -> bytes:
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=100, backend="agg")
     return buffer.getvalue()
+
+
+def read_weights_only(path: str | Path, what: str, error: type[Exception], map_location: Any = "cpu") -> Any:
+    """``torch.load(path, weights_only=True)``: tensors and plain containers only, so reading a file
+    never runs code from it; every failure raises ``error`` naming ``what`` and the file.
+
+    Shared by rac's weights files (world-model checkpoints, CycleGAN translators, robot dynamics).
+
+    Raises:
+        error: the file does not exist, is a directory, is truncated or corrupt, or holds pickled
+            objects other than tensors and plain containers.
+    """
+    import pickle
+
+    import torch
+
+    path = Path(path)
+    if path.is_dir():
+        raise error(f"{what} {path} is a directory, not a {what} file")
+    if not path.is_file():
+        raise error(f"{what} not found: {path}")
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        reason = [line.strip() for line in str(exc).splitlines()]
+        unsafe = next((line for line in reason if "GLOBAL" in line), None)
+        if unsafe is not None:
+            raise error(
+                f"refusing to load {what} {path}: it contains pickled Python objects other than tensors "
+                f"and plain containers, which could run arbitrary code ({unsafe})"
+            ) from None
+        # Bytes that are no pickle stream at all (random or foreign data) end in "Unsupported operand".
+        detail = next((line for line in reason if line.startswith("Unsupported")), reason[0] if reason else "")
+        raise error(f"cannot read {what} {path}: the file is not a {what} file or is corrupt ({detail[:200]})") from None
+    except Exception as exc:  # zip/EOF/runtime errors all mean the same thing to the caller
+        raise error(f"cannot read {what} {path}: the file is truncated or corrupt ({type(exc).__name__}: {str(exc).strip()[:200]})") from None

@@ -69,6 +69,7 @@ BUILTIN_PLUGINS: dict[str, str] = {
     f"{BUILTINS}.static": "rac_core.world_models.static",
     f"{BUILTINS}.simulator": "rac_core.world_models.simulator",
     f"{BUILTINS}.learned": "rac_core.world_models.learned",
+    f"{BUILTINS}.cyclegan": "rac_core.world_models.cyclegan.kind",
     f"{BUILTINS}.tasks": "rac_core.sim.tasks",
 }
 

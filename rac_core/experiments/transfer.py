@@ -8,7 +8,8 @@ Stages (each cached by :class:`~rac_core.experiments.stages.StageRunner`):
    ``collect-<variant>-eval`` for appearance / morphology variants;
 2. ``train-<model>`` one world model per kind (``ra``, ``vf``, ``vf_state``) on the source data,
    plus ``train-<kind>@<robots>`` multi-robot pretraining and ``finetune-<kind>-<target>``
-   few-shot fine-tuning when asked for;
+   few-shot fine-tuning when asked for, and ``train-cyclegan-<target>`` the CycleGAN baseline's
+   translator from the target's images (``collect-<target>-train<N>``) to the source's look;
 3. ``predict`` the prediction table (world-pixel PSNR / SSIM, best of K) of every model on every
    evaluation dataset (the paper's Table 1);
 4. ``control-<target>-<world model>-<cost>`` closed-loop push episodes of every controller on
@@ -82,15 +83,26 @@ def run_transfer(config: TransferConfig, stages_root: Path, console: Console | N
             for kind in config.models:
                 models[_model_name(kind, shots=(config.finetune.episodes, target))] = _finetune(runner, config, models[MODEL_LABELS[kind]], shots, target)
 
+    translators: dict[str, Stage] = {}
+    if config.cyclegan is not None:
+        for target in _cyclegan_targets(config):
+            shots = _collect(runner, config, target, None, "train", episodes=config.cyclegan.episodes)
+            translators[target] = _train_translator(runner, config, target, shots, train_data[config.source[0]])
+
     predict = _predict(runner, config, models, eval_data)
     control = []
     if config.control is not None:
         for target in config.control.robots or config.targets:
             for choice in (c for c in config.control.controllers if c.runs_on(target)):
                 few_shot = (config.finetune.episodes, target) if choice.finetuned and config.finetune else None
-                checkpoint = None if choice.world_model == "simulator" else models[_model_name(choice.world_model, choice.pretraining, few_shot)]
-                stage = _control(runner, config, target, choice, checkpoint)
-                control.append({"robot": target, "controller": choice.label, "task": config.control.task_name, "folder": str(stage.folder), **stage.result})
+                translator = translators.get(target) if choice.world_model == "cyclegan" else None
+                inner = "vf_state" if translator else choice.world_model  # the baseline plans with the source VF+State model
+                checkpoint = None if choice.world_model == "simulator" else models[_model_name(inner, choice.pretraining, few_shot)]
+                stage = _control(runner, config, target, choice, checkpoint, translator)
+                row = {"robot": target, "controller": choice.label, "task": config.control.task_name, "folder": str(stage.folder), **stage.result}
+                if translator is not None:
+                    row["translator"] = {"folder": str(translator.folder), **translator.result}
+                control.append(row)
     pick_place, grasping_models = _pick_place(runner, config) if config.pick_place is not None else ([], {})
     return TransferResults(
         config=config,
@@ -170,6 +182,35 @@ def _train(runner: StageRunner, config: TransferConfig, kind: str, data: list[St
     return runner.run(f"train-{kind}@{robots}{suffix}", settings, train_model, data)
 
 
+def _cyclegan_targets(config: TransferConfig) -> list[str]:
+    """The control targets a ``cyclegan`` controller runs on (each needs its own translator)."""
+    if config.control is None:
+        return []
+    choices = [c for c in config.control.controllers if c.world_model == "cyclegan"]
+    return [t for t in config.control.robots or config.targets if any(c.runs_on(t) for c in choices)]
+
+
+def _train_translator(runner: StageRunner, config: TransferConfig, target: str, target_data: Stage, source_data: Stage) -> Stage:
+    """The CycleGAN translator from ``target_data``'s images (domain A) to ``source_data``'s look (B)."""
+    assert config.cyclegan is not None
+    settings = {**config.cyclegan.train, "seed": config.seed, "device": config.train.device}
+
+    def train_translator(folder: Path) -> dict:
+        from rac_core.training.cyclegan import CycleGANTrainConfig, train_cyclegan
+
+        result = train_cyclegan(CycleGANTrainConfig.model_validate(settings), target_data.folder, source_data.folder, folder)
+        return {
+            "checkpoint": str(result.checkpoint),
+            "target_episodes": target_data.result["episodes"],
+            "target_frames": target_data.result["frames"],
+            "seconds_per_step": result.seconds_per_step,
+            "quality": result.quality.to_dict() if result.quality else None,
+            "grid": str(result.grid) if result.grid else None,
+        }
+
+    return runner.run(f"train-cyclegan-{target}", settings, train_translator, [target_data, source_data])
+
+
 def _finetune(runner: StageRunner, config: TransferConfig, source: Stage, shots: Stage, target: str) -> Stage:
     assert config.finetune is not None
     settings = {"steps": config.finetune.steps, "lr": 1e-4, "batch_size": 10}
@@ -203,16 +244,22 @@ def _predict(runner: StageRunner, config: TransferConfig, models: dict[str, Stag
     return runner.run("predict", settings, predict, [*models.values(), *data.values()])
 
 
-def _control(runner: StageRunner, config: TransferConfig, target: str, choice: ControllerChoice, model: Stage | None) -> Stage:
+def _control(runner: StageRunner, config: TransferConfig, target: str, choice: ControllerChoice, model: Stage | None,
+             translator: Stage | None = None) -> Stage:
+    """The zero-shot episodes of ``choice`` on ``target``; ``translator``: the CycleGAN baseline's
+    (``model`` is then the source VF+State model it plans with)."""
     from rac_core.sim.scene import FRONT_VIEW
 
     control = config.control
     assert control is not None
     controller = _controller(config, target, choice, model, control.task, {"kind": choice.cost}, control.planner, [FRONT_VIEW], control.action_low,
                              control.action_high)
+    if translator is not None:
+        inner = {**controller["world_model"], "kind": "vf_state"}
+        controller["world_model"] = {"kind": "cyclegan", "action_dim": inner["action_dim"], "translator": translator.result["checkpoint"], "world_model": inner}
     task = "" if control.task_name == "push" else f"-{control.task_name}"  # push keeps the stage names it always had
     return _run_control(runner, config, f"control-{target}-{choice.stage_model}-{choice.cost}{task}", controller, control.task_fields,
-                        control.episodes, control.gifs, f"{target} {choice.label}{task.replace('-', ' ')}", model)
+                        control.episodes, control.gifs, f"{target} {choice.label}{task.replace('-', ' ')}", model, translator)
 
 
 def _controller(config: TransferConfig, target: str, choice: ControllerChoice, model: Stage | None, task_name: str | dict[str, Any],
@@ -239,7 +286,7 @@ def _controller(config: TransferConfig, target: str, choice: ControllerChoice, m
 
 
 def _run_control(runner: StageRunner, config: TransferConfig, name: str, controller: dict[str, Any], task_fields: dict[str, Any],
-                 episodes: int, gifs: bool, label: str, model: Stage | None) -> Stage:
+                 episodes: int, gifs: bool, label: str, model: Stage | None, translator: Stage | None = None) -> Stage:
     """Episodes of ``controller`` on the task ``task_fields`` give (its kind and config fields)."""
     from rac_core.build import build, build_task
 
@@ -259,7 +306,7 @@ def _run_control(runner: StageRunner, config: TransferConfig, name: str, control
         built.close()
         return summarise(results)
 
-    return runner.run(name, settings, run_control, [model] if model is not None else [])
+    return runner.run(name, settings, run_control, [stage for stage in (model, translator) if stage is not None])
 
 
 # -------------------------------------------------------------------------------- pick-and-place

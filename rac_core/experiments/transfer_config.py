@@ -32,7 +32,7 @@ __all__ = [
     "COST_LABELS",
 ]
 
-MODEL_LABELS = {"ra": "RA", "vf": "VF", "vf_state": "VF+State", "simulator": "Simulator"}
+MODEL_LABELS = {"ra": "RA", "vf": "VF", "vf_state": "VF+State", "simulator": "Simulator", "cyclegan": "CycleGAN"}
 COST_LABELS = {"ra": "RA", "pixel": "Pixel"}
 # Bounds far above any real run, below what would exhaust memory or disk.
 MAX_EPISODES = 100_000  # collected episodes per robot
@@ -107,7 +107,9 @@ class ControllerChoice(_Settings):
     """One controller: a world model trained on the source robot(s) and a planning cost.
 
     Attributes:
-        world_model: ``ra``, ``vf``, ``vf_state`` (trained here) or ``simulator`` (ground truth).
+        world_model: ``ra``, ``vf``, ``vf_state`` (trained here), ``simulator`` (ground truth) or
+            ``cyclegan`` (the source VF+State model on the target's images translated into the source
+            robot's look; needs the ``cyclegan`` section).
         cost: cost kind, ``ra`` (world pixels only) or ``pixel``.
         pretraining: plan with the model trained on this ``mixes`` entry instead of the source
             robots (Table 3's multi-robot pretraining), e.g. ``[so101, ur5]``.
@@ -331,6 +333,35 @@ class FinetuneSettings(_Settings):
     robots: list[str] | None = None
 
 
+class CycleGANSettings(_Settings):
+    """The CycleGAN baseline (Table 2): per target, a translator from the target robot's images to
+    the source robot's look, trained on target-robot episodes and the source training data.
+
+    Attributes:
+        episodes: target-robot episodes the translator sees (the paper: about 1k videos, 12k frames),
+            at most 100 000; the same seeds as ``finetune``'s episodes of that count.
+        train: :class:`rac_core.training.cyclegan.CycleGANTrainConfig` fields (``steps``, ``ngf``, ...);
+            seed and device come from the experiment.
+    """
+
+    episodes: int = Field(300, ge=1, le=MAX_EPISODES)
+    train: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("train")
+    @classmethod
+    def _translator_fields(cls, train: dict[str, Any]) -> dict[str, Any]:
+        from rac_core.training.cyclegan import CycleGANTrainConfig
+
+        given = sorted({"seed", "device"} & set(train))
+        if given:
+            raise ValueError(f"{given} come from the experiment's seed and train.device, not from cyclegan.train")
+        try:
+            CycleGANTrainConfig.model_validate(train)
+        except ValidationError as exc:
+            raise ValueError("; ".join(f"{path}: {message}" for path, message in validation_problems(exc))) from None
+        return train
+
+
 class TransferConfig(_Settings):
     """The whole experiment.
 
@@ -347,6 +378,7 @@ class TransferConfig(_Settings):
         variants: extra evaluation columns with changed robots.
         mixes: multi-robot pretraining sets, e.g. ``[[so101, ur5]]``; each trains every model kind.
         finetune: few-shot fine-tuning on each target (None: skip).
+        cyclegan: the CycleGAN baseline's translators (None: no ``cyclegan`` controller).
         control: zero-shot control (None: prediction only).
         pick_place: zero-shot pick-and-place with its own 5-D world models (None: skip).
     """
@@ -361,6 +393,7 @@ class TransferConfig(_Settings):
     variants: list[VariantColumn] = Field(default_factory=list)
     mixes: list[list[str]] = Field(default_factory=list)
     finetune: FinetuneSettings | None = None
+    cyclegan: CycleGANSettings | None = None
     control: ControlSettings | None = Field(default_factory=ControlSettings)
     pick_place: PickPlaceSettings | None = None
 
@@ -389,7 +422,7 @@ class TransferConfig(_Settings):
                     outside = sorted(set(choice.robots or []) - set(section_robots))
                     if outside:
                         raise ValueError(f"{name}.controllers.{i}.robots {outside} are not among {name}.robots {section_robots}")
-                missing = sorted({c.world_model for c in section.controllers} - set(self.models) - {"simulator"})
+                missing = sorted({c.world_model for c in section.controllers} - set(self.models) - {"simulator", "cyclegan"})
                 if missing:
                     raise ValueError(f"{name} uses world models {missing} that are not in models {self.models}")
         for choice in self.control.controllers if self.control else []:
@@ -405,10 +438,28 @@ class TransferConfig(_Settings):
                 raise ValueError(f"control: controller {choice.label}: fine-tuning starts from the source model; choose pretraining or finetuned")
             if (choice.pretraining or choice.finetuned) and choice.world_model == "simulator":
                 raise ValueError("control: the simulator world model is not trained; pretraining and finetuned do not apply")
+        self._check_cyclegan()
         for choice in self.pick_place.controllers if self.pick_place else []:
+            if choice.world_model == "cyclegan":
+                raise ValueError("pick_place: the cyclegan controller runs in the control section (2-D push) only")
             if choice.pretraining or choice.finetuned:
                 raise ValueError(f"pick_place: controller {choice.label}: pick-and-place models are trained on the source robots only")
         return self
+
+    def _check_cyclegan(self) -> None:
+        """A ``cyclegan`` controller needs the section, the source VF+State model and one source robot."""
+        choices = [c for c in (self.control.controllers if self.control else []) if c.world_model == "cyclegan"]
+        if not choices:
+            return
+        if self.cyclegan is None:
+            raise ValueError("control: a cyclegan controller needs the cyclegan section (its translators' episodes and training)")
+        if "vf_state" not in self.models:
+            raise ValueError(f"control: the cyclegan controller plans with the source VF+State model; add vf_state to models {self.models}")
+        if len(self.source) != 1:
+            raise ValueError(f"control: the cyclegan controller translates into one source robot's look; source is {self.source}")
+        for choice in choices:
+            if choice.pretraining or choice.finetuned:
+                raise ValueError(f"control: controller {choice.label}: the cyclegan baseline uses the source model as trained")
 
     @model_validator(mode="after")
     def _kinds_are_installed(self) -> "TransferConfig":

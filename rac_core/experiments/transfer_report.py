@@ -135,6 +135,8 @@ def write_transfer_report(results: TransferResults, folder: Path, title: str, mi
             caption += "; paper: the paper's figure for that controller (its own setting and instances)"
         report.table(header, rows, caption=caption)
         report.figure(plot_success_rates(results.control, f"zero-shot {control.task_name}"), "success_control", caption="success rate with its 95% Wilson interval")
+        for row in (r for r in results.control if "translator" in r):
+            _translator(report, row)
     if results.pick_place:
         pp = config.pick_place
         assert pp is not None
@@ -279,6 +281,26 @@ def _episodes(report: Report, row: dict) -> None:
             scale=4,
         )
         report.gif(episode_gif_frames(pictures, scale=1), f"{name}_gif", caption=f"{path.stem}: observation with the goal blended in | goal", scale=4, fps=3)
+
+
+def _translator(report: Report, row: dict) -> None:
+    """What the CycleGAN baseline's translator used and how well it translates, with its grid."""
+    translator = row["translator"]
+    text = (f"{row['controller']} on {row['robot']}: its translator saw {translator['target_frames']} {row['robot']} frames "
+            f"({translator['target_episodes']} episodes) besides the source training data")
+    quality = translator.get("quality")
+    if quality:
+        psnr = "inf" if quality["world_psnr_db"] is None else f"{quality['world_psnr_db']:.2f}"
+        text += (f"; on {quality['frames']} held-out frames the scene is kept at {psnr} dB world PSNR, and the robot's colours "
+                 f"come {quality['robot_colour_distance']:.4f} from the source robot's (Frechet distance in RGB; untranslated: "
+                 f"{quality['robot_colour_distance_untranslated']:.4f})")
+    report.paragraph(text + ".")
+    grid = translator.get("grid")
+    if grid and Path(grid).is_file():
+        import imageio.v3 as iio
+
+        name = f"translation_{row['robot']}"
+        report.image(iio.imread(grid)[..., :3], name, caption="held-out frames: input | translated | reconstructed", scale=4)
 
 
 def _task_description(name: str) -> str:

@@ -26,7 +26,6 @@ Weights file (``torch.save`` of plain containers and tensors, read with ``weight
 
 from __future__ import annotations
 
-import pickle
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -36,7 +35,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from rac_core.io import atomic_path
+from rac_core.io import atomic_path, read_weights_only
 from rac_core.robot.spec import RobotSpec
 
 __all__ = [
@@ -241,11 +240,7 @@ def load_dynamics(path: str | Path, map_location: str | torch.device = "cpu") ->
             checkpoint, say), lacks a field or its weights do not fit; the message names the file.
     """
     path = Path(path)
-    if path.is_dir():
-        raise DynamicsCheckpointError(f"robot dynamics {path} is a directory, not a weights file")
-    if not path.is_file():
-        raise DynamicsCheckpointError(f"robot dynamics not found: {path}")
-    data = _read(path, map_location)
+    data = read_weights_only(path, "robot dynamics", DynamicsCheckpointError, map_location)
     if not isinstance(data, dict) or data.get("format") != DYNAMICS_FORMAT:
         found = data.get("format") if isinstance(data, dict) else type(data).__name__
         raise DynamicsCheckpointError(f"{path} is not a rac robot-dynamics file (format {found!r}, expected {DYNAMICS_FORMAT!r})")
@@ -270,22 +265,3 @@ def load_dynamics(path: str | Path, map_location: str | torch.device = "cpu") ->
         raise DynamicsCheckpointError(f"robot dynamics {path}: the weights do not fit {len(joints)} joints and hidden {hidden} ({detail})") from None
     training = data["training"] if isinstance(data["training"], dict) else {}
     return LearnedDynamics(net.to(map_location).eval(), data["robot"], data["variant"], tuple(joints), training, path)
-
-
-def _read(path: Path, map_location: str | torch.device) -> Any:
-    try:
-        return torch.load(path, map_location=map_location, weights_only=True)
-    except pickle.UnpicklingError as exc:
-        reason = [line.strip() for line in str(exc).splitlines()]
-        unsafe = next((line for line in reason if "GLOBAL" in line), None)
-        if unsafe is not None:
-            raise DynamicsCheckpointError(
-                f"refusing to load robot dynamics {path}: the file holds pickled Python objects other than tensors and "
-                f"plain containers, which could run arbitrary code ({unsafe})"
-            ) from None
-        detail = next((line for line in reason if line.startswith("Unsupported")), reason[0] if reason else "")
-        raise DynamicsCheckpointError(f"cannot read robot dynamics {path}: not a weights file or corrupt ({detail[:200]})") from None
-    except Exception as exc:  # zip, EOF and runtime errors all mean a damaged file to the caller
-        raise DynamicsCheckpointError(
-            f"cannot read robot dynamics {path}: the file is truncated or corrupt ({type(exc).__name__}: {str(exc).strip()[:200]})"
-        ) from None

@@ -19,7 +19,6 @@ runs code from the file. Fields:
 
 from __future__ import annotations
 
-import pickle
 import random
 from dataclasses import dataclass
 from importlib import metadata
@@ -29,7 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from rac_core.io import atomic_path
+from rac_core.io import atomic_path, read_weights_only
 from rac_core.world_models.svg import KINDS, SVGSpec
 
 __all__ = [
@@ -129,27 +128,7 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
             other than tensors and plain containers, or lacks a field; the message names the file.
     """
     path = Path(path)
-    if path.is_dir():
-        raise CheckpointError(f"checkpoint {path} is a directory, not a checkpoint file")
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint not found: {path}")
-    try:
-        data = torch.load(path, map_location=map_location, weights_only=True)
-    except pickle.UnpicklingError as exc:
-        reason = [line.strip() for line in str(exc).splitlines()]
-        unsafe = next((line for line in reason if "GLOBAL" in line), None)
-        if unsafe is not None:
-            raise CheckpointError(
-                f"refusing to load checkpoint {path}: it contains pickled Python objects other than tensors "
-                f"and plain containers, which could run arbitrary code ({unsafe})"
-            ) from None
-        # Bytes that are no pickle stream at all (random or foreign data) end in "Unsupported operand".
-        detail = next((line for line in reason if line.startswith("Unsupported")), reason[0] if reason else "")
-        raise CheckpointError(f"cannot read checkpoint {path}: the file is not a checkpoint or is corrupt ({detail[:200]})") from None
-    except Exception as exc:  # zip/EOF/runtime errors all mean the same thing to the caller
-        raise CheckpointError(
-            f"cannot read checkpoint {path}: the file is truncated or corrupt ({type(exc).__name__}: {str(exc).strip()[:200]})"
-        ) from None
+    data = read_weights_only(path, "checkpoint", CheckpointError, map_location)
     if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
         found = data.get("format") if isinstance(data, dict) else type(data).__name__
         raise CheckpointError(f"{path} is not a rac world-model checkpoint (format {found!r}, expected {CHECKPOINT_FORMAT!r})")

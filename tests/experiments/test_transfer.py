@@ -188,3 +188,44 @@ def test_bad_pick_place_sections_are_named() -> None:
     assert load_transfer_config(None, pick_place={"view_cost": {"kind": "multiview", "reduce": "sum"}}).pick_place.view_cost["reduce"] == "sum"
     with pytest.raises(ValueError, match=r"control.controllers.0.robots"):
         load_transfer_config(None, control={"robots": ["franka"], "controllers": [{"world_model": "ra", "cost": "ra", "robots": ["so101"]}]})
+
+
+def test_the_cyclegan_baseline_trains_a_translator_and_plans_through_it(tmp_path: Path) -> None:
+    from rac_core.experiments import TransferConfig, run_transfer
+    from rac_core.experiments.transfer_report import write_transfer_report
+
+    config = TransferConfig.model_validate(
+        {
+            **TINY,
+            "models": ["vf_state"],
+            "cyclegan": {"episodes": 2, "train": {"steps": 2, "ngf": 4, "ndf": 4, "blocks": 1, "val_fraction": 0.5}},
+            "control": {**TINY["control"], "controllers": [{"world_model": "cyclegan", "cost": "pixel"}]},
+        }
+    )
+    results = run_transfer(config, tmp_path)
+    (row,) = results.control
+    assert row["controller"] == "CycleGAN/Pixel" and row["episodes"] == 1
+    assert row["translator"]["target_episodes"] == 2 and row["translator"]["target_frames"] == 16
+    stages = {stage["stage"]: stage["folder"] for stage in results.stages}
+    assert "collect-franka-train2" in stages and "train-cyclegan-franka" in stages
+    world_model = json.loads((Path(stages["control-franka-cyclegan-pixel"]) / "stage.json").read_text())["settings"]["controller"]["world_model"]
+    assert world_model["kind"] == "cyclegan" and world_model["translator"] == row["translator"]["checkpoint"]
+    assert world_model["world_model"] == {"kind": "vf_state", "action_dim": 2, "checkpoint": results.models["VF+State"]}
+    folder = tmp_path / "report"
+    write_transfer_report(results, folder, "tiny", minutes=1.0)
+    assert "its translator saw 16 franka frames (2 episodes)" in (folder / "report.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        ({}, r"a cyclegan controller needs the cyclegan section"),
+        ({"cyclegan": {}, "models": ["ra"]}, r"plans with the source VF\+State model; add vf_state to models"),
+        ({"cyclegan": {}, "source": ["so101", "ur5"]}, r"translates into one source robot's look"),
+        ({"cyclegan": {"train": {"seed": 3}}}, r"come from the experiment's seed"),
+        ({"cyclegan": {"train": {"ngf": 0}}}, r"cyclegan.train.*ngf"),
+    ],
+)
+def test_bad_cyclegan_sections_are_named(fields: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        load_transfer_config(None, control={"controllers": [{"world_model": "cyclegan", "cost": "pixel"}]}, **fields)

@@ -81,7 +81,7 @@ def test_a_checkpoint_with_a_pickled_object_is_refused_without_running_it(tmp_pa
 def test_random_bytes_are_called_corrupt_not_malicious(tmp_path: Path, head: bytes) -> None:
     path = tmp_path / "noise.pt"
     path.write_bytes(head + random.Random(0).randbytes(4096))
-    with pytest.raises(CheckpointError, match=r"cannot read checkpoint .*noise\.pt: the file is (not a checkpoint or is|truncated or) corrupt") as info:
+    with pytest.raises(CheckpointError, match=r"cannot read checkpoint .*noise\.pt: the file is (not a checkpoint file or is|truncated or) corrupt") as info:
         load_checkpoint(path)
     assert "arbitrary code" not in str(info.value)
 

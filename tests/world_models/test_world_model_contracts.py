@@ -12,10 +12,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from rac_core.build import build_task  # noqa: E402
 from rac_core.protocols import Observation, RobotRollout  # noqa: E402
-from rac_core.registry import BuildContext  # noqa: E402
+from rac_core.registry import BuildContext, ComponentConfig, Registration  # noqa: E402
 from rac_core.sim.env import TabletopEnv  # noqa: E402
 from rac_core.sim.scene import SceneConfig  # noqa: E402
 from rac_core.testing import WorldModelContract  # noqa: E402
+from rac_core.world_models.cyclegan import CycleGANSpec, TranslatorCheckpoint, save_translator  # noqa: E402
+from rac_core.world_models.cyclegan.networks import ResnetGenerator  # noqa: E402
 
 TINY = dict(channels=(4, 8, 8), g_dim=8, z_dim=2, predictor_dim=8, latent_dim=4)
 
@@ -39,6 +41,23 @@ class TestVF(WorldModelContract):
 class TestVFState(WorldModelContract):
     kind = "vf_state"
     config: ClassVar[dict] = {**TINY, "action_dim": 5}  # the unit-box stand-in normalises its states
+
+
+class TestCycleGAN(WorldModelContract):
+    """An untrained tiny translator in front of a tiny fresh VF+State model."""
+
+    kind = "cyclegan"
+    config: ClassVar[dict] = {"translator": "set-by-the-fixture.pt", "world_model": {"kind": "vf_state", **TINY}, "action_dim": 5}
+
+    @pytest.fixture(scope="class")
+    @classmethod
+    def component_config(cls, registration: Registration, tmp_path_factory: pytest.TempPathFactory) -> ComponentConfig:
+        spec = CycleGANSpec(image_size=(cls.width, cls.height), ngf=4, ndf=4, blocks=1, disc_layers=2)
+        torch.manual_seed(0)
+        nets = ResnetGenerator(spec), ResnetGenerator(spec)
+        path = save_translator(tmp_path_factory.mktemp("translator") / "translator.pt",
+                               TranslatorCheckpoint(spec, nets[0].state_dict(), nets[1].state_dict(), {"a": "franka", "b": "so101"}))
+        return registration.config_model.model_validate({"kind": cls.kind, **cls.config, "translator": str(path)})
 
 
 class TestSimulator(WorldModelContract):

@@ -190,8 +190,9 @@ def _cyclegan_targets(config: TransferConfig) -> list[str]:
     return [t for t in config.control.robots or config.targets if any(c.runs_on(t) for c in choices)]
 
 
-def _train_translator(runner: StageRunner, config: TransferConfig, target: str, target_data: Stage, source_data: Stage) -> Stage:
-    """The CycleGAN translator from ``target_data``'s images (domain A) to ``source_data``'s look (B)."""
+def _train_translator(runner: StageRunner, config: TransferConfig, target: str, target_data: Stage, source_data: Stage, suffix: str = "") -> Stage:
+    """The CycleGAN translator from ``target_data``'s images (domain A) to ``source_data``'s look (B)
+    (main views: one generator translates every view)."""
     assert config.cyclegan is not None
     settings = {**config.cyclegan.train, "seed": config.seed, "device": config.train.device}
 
@@ -208,7 +209,7 @@ def _train_translator(runner: StageRunner, config: TransferConfig, target: str, 
             "grid": str(result.grid) if result.grid else None,
         }
 
-    return runner.run(f"train-cyclegan-{target}", settings, train_translator, [target_data, source_data])
+    return runner.run(f"train-cyclegan-{target}{suffix}", settings, train_translator, [target_data, source_data])
 
 
 def _finetune(runner: StageRunner, config: TransferConfig, source: Stage, shots: Stage, target: str) -> Stage:
@@ -255,11 +256,17 @@ def _control(runner: StageRunner, config: TransferConfig, target: str, choice: C
     controller = _controller(config, target, choice, model, control.task, {"kind": choice.cost}, control.planner, [FRONT_VIEW], control.action_low,
                              control.action_high)
     if translator is not None:
-        inner = {**controller["world_model"], "kind": "vf_state"}
-        controller["world_model"] = {"kind": "cyclegan", "action_dim": inner["action_dim"], "translator": translator.result["checkpoint"], "world_model": inner}
+        _plan_through(controller, translator)
     task = "" if control.task_name == "push" else f"-{control.task_name}"  # push keeps the stage names it always had
     return _run_control(runner, config, f"control-{target}-{choice.stage_model}-{choice.cost}{task}", controller, control.task_fields,
                         control.episodes, control.gifs, f"{target} {choice.label}{task.replace('-', ' ')}", model, translator)
+
+
+def _plan_through(controller: dict[str, Any], translator: Stage) -> None:
+    """Make ``controller`` (a ``_controller`` config for the source VF+State model) the CycleGAN
+    baseline: its world model becomes that model behind ``translator``."""
+    inner = {**controller["world_model"], "kind": "vf_state"}
+    controller["world_model"] = {"kind": "cyclegan", "action_dim": inner["action_dim"], "translator": translator.result["checkpoint"], "world_model": inner}
 
 
 def _controller(config: TransferConfig, target: str, choice: ControllerChoice, model: Stage | None, task_name: str | dict[str, Any],
@@ -319,11 +326,17 @@ def _pick_place(runner: StageRunner, config: TransferConfig) -> tuple[list[dict[
     data = [_collect_grasping(runner, config, robot, cameras) for robot in config.source]
     robots = "+".join(config.source)
     models = {kind: _train(runner, config, kind, data, robots, action_dim=5, views=len(cameras), suffix="-pick_place") for kind in pp.kinds}
+    translators = {}
+    if config.cyclegan is not None:
+        for target in (t for t in pp.robots or config.targets if any(c.world_model == "cyclegan" and c.runs_on(t) for c in pp.controllers)):
+            shots = _collect_grasping(runner, config, target, cameras, episodes=config.cyclegan.episodes)
+            translators[target] = _train_translator(runner, config, target, shots, data[0], suffix="-pick_place")
     rows = []
     for target in pp.robots or config.targets:
         for views in pp.views:
             for choice in (c for c in pp.controllers if c.runs_on(target)):
-                model = models.get(choice.world_model)
+                translator = translators.get(target) if choice.world_model == "cyclegan" else None
+                model = models.get("vf_state" if translator else choice.world_model)
                 robot_term = {"ee_weight": pp.ee_weight, "yaw_weight": pp.yaw_weight, "gripper_weight": pp.gripper_weight}
                 accepted = _fields("cost", choice.cost)  # a cost with a robot term takes the section's weights
                 inner: dict[str, Any] = {"kind": choice.cost, **{k: v for k, v in robot_term.items() if k in accepted}}
@@ -331,19 +344,26 @@ def _pick_place(runner: StageRunner, config: TransferConfig) -> tuple[list[dict[
                 gripper = {"binary_gripper": pp.binary_gripper, "gripper_at_deadline": pp.gripper_at_deadline}
                 controller = _controller(config, target, choice, model, "pick_place", cost, pp.planner, cameras[:views], pp.action_low, pp.action_high,
                                          gripper)
+                if translator is not None:
+                    _plan_through(controller, translator)
                 name = f"control-{target}-{choice.world_model}-{choice.cost}-pick_place-{views}view"
                 stage = _run_control(runner, config, name, controller, {"kind": "pick_place"}, pp.control_episodes, pp.gifs,
-                                     f"{target} {choice.label} pick-and-place, {views} view(s)", model)
-                rows.append({"robot": target, "controller": choice.label, "views": views, "folder": str(stage.folder), **stage.result})
+                                     f"{target} {choice.label} pick-and-place, {views} view(s)", model, translator)
+                row = {"robot": target, "controller": choice.label, "views": views, "folder": str(stage.folder), **stage.result}
+                if translator is not None:
+                    row["translator"] = {"folder": str(translator.folder), **translator.result}
+                rows.append(row)
     return rows, {f"{MODEL_LABELS[kind]} (pick-and-place)": stage for kind, stage in models.items()}
 
 
-def _collect_grasping(runner: StageRunner, config: TransferConfig, robot: str, cameras: list) -> Stage:
+def _collect_grasping(runner: StageRunner, config: TransferConfig, robot: str, cameras: list, episodes: int | None = None) -> Stage:
+    """Grasping episodes of ``robot``: ``pick_place.episodes`` of them, or ``episodes`` (a target's, named by their count)."""
     pp = config.pick_place
     assert pp is not None
+    count = episodes or pp.episodes
     seed = config.seed + _EVAL_SEED_OFFSET  # instances never shared with the control episodes (seeds 0, 1, ...)
     views = [camera.model_dump(mode="json") for camera in cameras]
-    settings = {"robot": robot, "episodes": pp.episodes, "length": pp.length, "seed": seed, "cameras": views}
+    settings = {"robot": robot, "episodes": count, "length": pp.length, "seed": seed, "cameras": views}
 
     def collect_episodes(folder: Path) -> dict:
         from rac_core.build import registered_spec
@@ -353,10 +373,10 @@ def _collect_grasping(runner: StageRunner, config: TransferConfig, robot: str, c
 
         spec, _ = registered_spec(robot, None)
         maker = PickPlaceEpisodes(spec, policy=PickPlacePolicyConfig(length=pp.length), scene=SceneConfig(cameras=cameras))
-        result = collect(maker, pp.episodes, folder, workers=config.collect.workers, seed=seed)
+        result = collect(maker, count, folder, workers=config.collect.workers, seed=seed)
         return {"episodes": result.episodes, "frames": result.frames}
 
-    return runner.run(f"collect-{robot}-pick_place", settings, collect_episodes)
+    return runner.run(f"collect-{robot}-pick_place" + (f"{count}" if episodes else ""), settings, collect_episodes)
 
 
 def _unique(items: list[str]) -> list[str]:

@@ -301,8 +301,9 @@ class PickPlaceSettings(_Settings):
 
     @property
     def kinds(self) -> list[str]:
-        """The learned world-model kinds the controllers use."""
-        return list(dict.fromkeys(c.world_model for c in self.controllers if c.world_model != "simulator"))
+        """The 5-D world-model kinds the controllers need trained (the CycleGAN baseline plans with VF+State's)."""
+        trained = ("vf_state" if c.world_model == "cyclegan" else c.world_model for c in self.controllers if c.world_model != "simulator")
+        return list(dict.fromkeys(trained))
 
 
 class VariantColumn(_Settings):
@@ -339,7 +340,8 @@ class CycleGANSettings(_Settings):
 
     Attributes:
         episodes: target-robot episodes the translator sees (the paper: about 1k videos, 12k frames),
-            at most 100 000; the same seeds as ``finetune``'s episodes of that count.
+            at most 100 000: random-policy episodes for push (the same seeds as ``finetune``'s episodes
+            of that count), grasping episodes in the pick-and-place scene for pick_place's translator.
         train: :class:`rac_core.training.cyclegan.CycleGANTrainConfig` fields (``steps``, ``ngf``, ...);
             seed and device come from the experiment.
     """
@@ -440,26 +442,26 @@ class TransferConfig(_Settings):
                 raise ValueError("control: the simulator world model is not trained; pretraining and finetuned do not apply")
         self._check_cyclegan()
         for choice in self.pick_place.controllers if self.pick_place else []:
-            if choice.world_model == "cyclegan":
-                raise ValueError("pick_place: the cyclegan controller runs in the control section (2-D push) only")
             if choice.pretraining or choice.finetuned:
                 raise ValueError(f"pick_place: controller {choice.label}: pick-and-place models are trained on the source robots only")
         return self
 
     def _check_cyclegan(self) -> None:
         """A ``cyclegan`` controller needs the section, the source VF+State model and one source robot."""
-        choices = [c for c in (self.control.controllers if self.control else []) if c.world_model == "cyclegan"]
-        if not choices:
-            return
-        if self.cyclegan is None:
-            raise ValueError("control: a cyclegan controller needs the cyclegan section (its translators' episodes and training)")
-        if "vf_state" not in self.models:
-            raise ValueError(f"control: the cyclegan controller plans with the source VF+State model; add vf_state to models {self.models}")
-        if len(self.source) != 1:
-            raise ValueError(f"control: the cyclegan controller translates into one source robot's look; source is {self.source}")
-        for choice in choices:
-            if choice.pretraining or choice.finetuned:
-                raise ValueError(f"control: controller {choice.label}: the cyclegan baseline uses the source model as trained")
+        control = [c for c in (self.control.controllers if self.control else []) if c.world_model == "cyclegan"]
+        pick_place = [c for c in (self.pick_place.controllers if self.pick_place else []) if c.world_model == "cyclegan"]
+        for name, choices in (("control", control), ("pick_place", pick_place)):
+            if not choices:
+                continue
+            if self.cyclegan is None:
+                raise ValueError(f"{name}: a cyclegan controller needs the cyclegan section (its translators' episodes and training)")
+            if name == "control" and "vf_state" not in self.models:
+                raise ValueError(f"control: the cyclegan controller plans with the source VF+State model; add vf_state to models {self.models}")
+            if len(self.source) != 1:
+                raise ValueError(f"{name}: the cyclegan controller translates into one source robot's look; source is {self.source}")
+            for choice in choices:
+                if choice.pretraining or choice.finetuned:
+                    raise ValueError(f"{name}: controller {choice.label}: the cyclegan baseline uses the source model as trained")
 
     @model_validator(mode="after")
     def _kinds_are_installed(self) -> "TransferConfig":

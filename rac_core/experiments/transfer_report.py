@@ -151,6 +151,10 @@ def write_transfer_report(results: TransferResults, folder: Path, title: str, mi
         report.table([*SUCCESS_HEADER, "block lifted"], rows,
                      caption=f"{pp.control_episodes} episodes per controller and view count on the same instances; planner: {planner}")
         report.figure(plot_success_rates(results.pick_place, "zero-shot pick-and-place"), "success_pick_place", caption="success rate with its 95% Wilson interval")
+        shown = set()  # one translator serves a target's 1- and 2-view rows
+        for row in (r for r in results.pick_place if "translator" in r and r["translator"]["folder"] not in shown):
+            shown.add(row["translator"]["folder"])
+            _translator(report, row, "pick-and-place")
     paired = paired_rows([*results.control, *results.pick_place])
     if paired:
         report.heading("Paired comparisons")
@@ -283,10 +287,10 @@ def _episodes(report: Report, row: dict) -> None:
         report.gif(episode_gif_frames(pictures, scale=1), f"{name}_gif", caption=f"{path.stem}: observation with the goal blended in | goal", scale=4, fps=3)
 
 
-def _translator(report: Report, row: dict) -> None:
-    """What the CycleGAN baseline's translator used and how well it translates, with its grid."""
+def _translator(report: Report, row: dict, task: str = "push") -> None:
+    """What the CycleGAN baseline's translator for ``task`` used and how well it translates, with its grid."""
     translator = row["translator"]
-    text = (f"{row['controller']} on {row['robot']}: its translator saw {translator['target_frames']} {row['robot']} frames "
+    text = (f"{row['controller']} on {row['robot']} ({task}): its translator saw {translator['target_frames']} {row['robot']} frames "
             f"({translator['target_episodes']} episodes) besides the source training data")
     quality = translator.get("quality")
     if quality:
@@ -299,7 +303,7 @@ def _translator(report: Report, row: dict) -> None:
     if grid and Path(grid).is_file():
         import imageio.v3 as iio
 
-        name = f"translation_{row['robot']}"
+        name = f"translation_{row['robot']}_{task}"
         report.image(iio.imread(grid)[..., :3], name, caption="held-out frames: input | translated | reconstructed", scale=4)
 
 

@@ -213,7 +213,7 @@ def test_the_cyclegan_baseline_trains_a_translator_and_plans_through_it(tmp_path
     assert world_model["world_model"] == {"kind": "vf_state", "action_dim": 2, "checkpoint": results.models["VF+State"]}
     folder = tmp_path / "report"
     write_transfer_report(results, folder, "tiny", minutes=1.0)
-    assert "its translator saw 16 franka frames (2 episodes)" in (folder / "report.md").read_text()
+    assert "CycleGAN/Pixel on franka (push): its translator saw 16 franka frames (2 episodes)" in (folder / "report.md").read_text()
 
 
 @pytest.mark.parametrize(
@@ -229,3 +229,25 @@ def test_the_cyclegan_baseline_trains_a_translator_and_plans_through_it(tmp_path
 def test_bad_cyclegan_sections_are_named(fields: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         load_transfer_config(None, control={"controllers": [{"world_model": "cyclegan", "cost": "pixel"}]}, **fields)
+
+
+def test_the_cyclegan_baseline_picks_and_places_through_a_grasping_scene_translator(tmp_path: Path) -> None:
+    from rac_core.experiments import TransferConfig, run_transfer
+    from rac_core.experiments.transfer_report import write_transfer_report
+
+    planner = {"kind": "cem", "samples": 6, "elites": 2, "iterations": 1, "horizon": 2}
+    config = TransferConfig.model_validate(
+        {**TINY, "control": None, "cyclegan": {"episodes": 2, "train": {"steps": 1, "ngf": 4, "ndf": 4, "blocks": 1, "val_fraction": 0.5}},
+         "pick_place": {"episodes": 2, "length": 8, "control_episodes": 1, "planner": planner, "gifs": False,
+                        "controllers": [{"world_model": "cyclegan", "cost": "pixel"}]}}
+    )
+    results = run_transfer(config, tmp_path / "stages")
+    assert [(row["controller"], row["views"]) for row in results.pick_place] == [("CycleGAN/Pixel", 1), ("CycleGAN/Pixel", 2)]
+    assert "VF+State (pick-and-place)" in results.models and "CycleGAN (pick-and-place)" not in results.models
+    stages = {stage["stage"]: stage["folder"] for stage in results.stages}
+    assert {"collect-franka-pick_place2", "train-cyclegan-franka-pick_place", "train-vf_state@so101-pick_place"} <= set(stages)
+    two_views = json.loads((Path(stages["control-franka-cyclegan-pixel-pick_place-2view"]) / "stage.json").read_text())["settings"]["controller"]
+    assert two_views["world_model"]["kind"] == "cyclegan" and two_views["world_model"]["action_dim"] == 5
+    assert two_views["world_model"]["world_model"] == {"kind": "vf_state", "action_dim": 5, "checkpoint": results.models["VF+State (pick-and-place)"]}
+    md, _ = write_transfer_report(results, tmp_path / "report", "t", 1.0)
+    assert md.read_text().count("its translator saw") == 1  # one translator for both view counts

@@ -15,6 +15,7 @@ variants:                       # appendix: appearance and morphology changes of
   - {name: so101-long-forearm, robot: so101, variant: {name: long_forearm, link_scale: {lower_arm_link: 1.2}}}
 mixes: [[so101, ur5]]           # Table 3: multi-robot pretraining, zero-shot to the Franka
 finetune: {episodes: 200, steps: 1000, robots: [franka]}   # Table 3: few-shot fine-tuning
+cyclegan: {episodes: 300, train: {steps: 5000}}   # Table 2's CycleGAN baseline: translators trained on 300 Franka episodes (push; grasping for pick_place)
 control:                        # Table 2: zero-shot Franka push, the same instances for every controller
   robots: [franka]
   task: push
@@ -25,6 +26,7 @@ control:                        # Table 2: zero-shot Franka push, the same insta
     - {world_model: ra, cost: pixel}
     - {world_model: vf_state, cost: ra}
     - {world_model: ra, cost: ra}
+    - {world_model: cyclegan, cost: pixel}    # the SO-101's VF+State model on Franka images translated to the SO-101's look
     # Table 3: the same push with the multi-robot pretrained and the fine-tuned models
     - {world_model: vf_state, cost: pixel, pretraining: [so101, ur5]}
     - {world_model: ra, cost: ra, pretraining: [so101, ur5]}
@@ -42,4 +44,5 @@ pick_place:                     # Table 2's pick-and-place column and the append
     - {world_model: vf_state, cost: pixel, robots: [franka]}   # the baselines: zero-shot rows only
     - {world_model: ra, cost: pixel, robots: [franka]}
     - {world_model: simulator, cost: ra, robots: [franka]}     # ground-truth dynamics: what this planning budget reaches
+    - {world_model: cyclegan, cost: pixel, robots: [franka]}
   planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5, keep_best: true}

@@ -8,13 +8,13 @@ import stat
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterator
+from typing import TYPE_CHECKING, Any, Iterable, Iterator
 
 if TYPE_CHECKING:
     import numpy as np
     from matplotlib.figure import Figure
 
-__all__ = ["atomic_path", "atomic_write_text", "atomic_write_bytes", "read_small_text", "TextFileError", "encode_gif", "encode_png", "figure_png", "read_weights_only"]
+__all__ = ["atomic_path", "atomic_write_text", "atomic_write_bytes", "read_small_text", "TextFileError", "encode_gif", "encode_png", "figure_png", "read_weights_file", "read_weights_only"]
 
 
 @contextmanager
@@ -208,3 +208,23 @@ def read_weights_only(path: str | Path, what: str, error: type[Exception], map_l
         raise error(f"cannot read {what} {path}: the file is not a {what} file or is corrupt ({detail[:200]})") from None
     except Exception as exc:  # zip/EOF/runtime errors all mean the same thing to the caller
         raise error(f"cannot read {what} {path}: the file is truncated or corrupt ({type(exc).__name__}: {str(exc).strip()[:200]})") from None
+
+
+def read_weights_file(path: str | Path, error: type[Exception], *, what: str, kind: str, format: str, required: Iterable[str],
+                      map_location: Any = "cpu") -> dict:
+    """:func:`read_weights_only`, then the checks every rac weights format shares: a dict whose
+    ``format`` is ``format`` and that holds every ``required`` field.
+
+    ``what`` names the file in messages ("checkpoint"), ``kind`` the format ("world-model checkpoint").
+
+    Raises:
+        error: as :func:`read_weights_only`, or another kind of file, or a missing field.
+    """
+    data = read_weights_only(path, what, error, map_location)
+    if not isinstance(data, dict) or data.get("format") != format:
+        found = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise error(f"{path} is not a rac {kind} (format {found!r}, expected {format!r})")
+    missing = [k for k in required if k not in data]
+    if missing:
+        raise error(f"{what} {path} lacks field(s) {', '.join(missing)}")
+    return data

@@ -35,7 +35,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from rac_core.io import atomic_path, read_weights_only
+from rac_core.io import atomic_path, read_weights_file
 from rac_core.robot.spec import RobotSpec
 
 __all__ = [
@@ -240,13 +240,8 @@ def load_dynamics(path: str | Path, map_location: str | torch.device = "cpu") ->
             checkpoint, say), lacks a field or its weights do not fit; the message names the file.
     """
     path = Path(path)
-    data = read_weights_only(path, "robot dynamics", DynamicsCheckpointError, map_location)
-    if not isinstance(data, dict) or data.get("format") != DYNAMICS_FORMAT:
-        found = data.get("format") if isinstance(data, dict) else type(data).__name__
-        raise DynamicsCheckpointError(f"{path} is not a rac robot-dynamics file (format {found!r}, expected {DYNAMICS_FORMAT!r})")
-    missing = [k for k in _REQUIRED if k not in data]
-    if missing:
-        raise DynamicsCheckpointError(f"robot dynamics {path} lack field(s) {', '.join(missing)}")
+    data = read_weights_file(path, DynamicsCheckpointError, what="robot dynamics", kind="robot-dynamics file", format=DYNAMICS_FORMAT,
+                             required=_REQUIRED, map_location=map_location)
     joints, hidden, model = data["joints"], data["hidden"], data["model"]
     if not (isinstance(joints, list) and joints and all(isinstance(j, str) for j in joints)):
         raise DynamicsCheckpointError(f"robot dynamics {path}: field 'joints' must be a non-empty list of joint names, got {joints!r}")

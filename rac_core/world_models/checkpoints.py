@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from rac_core.io import atomic_path, read_weights_only
+from rac_core.io import atomic_path, read_weights_file
 from rac_core.world_models.svg import KINDS, SVGSpec
 
 __all__ = [
@@ -128,13 +128,8 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
             other than tensors and plain containers, or lacks a field; the message names the file.
     """
     path = Path(path)
-    data = read_weights_only(path, "checkpoint", CheckpointError, map_location)
-    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
-        found = data.get("format") if isinstance(data, dict) else type(data).__name__
-        raise CheckpointError(f"{path} is not a rac world-model checkpoint (format {found!r}, expected {CHECKPOINT_FORMAT!r})")
-    missing = [k for k in _REQUIRED if k not in data]
-    if missing:
-        raise CheckpointError(f"checkpoint {path} lacks field(s) {', '.join(missing)}")
+    data = read_weights_file(path, CheckpointError, what="checkpoint", kind="world-model checkpoint", format=CHECKPOINT_FORMAT, required=_REQUIRED,
+                             map_location=map_location)
     if data["kind"] not in KINDS:
         raise CheckpointError(f"checkpoint {path} has unknown kind {data['kind']!r}; expected one of {', '.join(KINDS)}")
     try:

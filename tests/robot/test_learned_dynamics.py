@@ -160,7 +160,7 @@ def test_a_corrupt_unsafe_or_foreign_file_is_refused(checkpoint: Path, tmp_path:
         garbage: "cannot read robot dynamics",
         unsafe: "refusing to load",
         foreign: "not a rac robot-dynamics file .*'rac-world-model/1'",
-        lacking: "lack field.*joints",
+        lacking: "lacks field.*joints",
         mismatched: "do not fit 5 joints",
     }
     for path, message in cases.items():

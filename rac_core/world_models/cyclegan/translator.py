@@ -27,7 +27,7 @@ from typing import Any
 
 import torch
 
-from rac_core.io import atomic_path, read_weights_only
+from rac_core.io import atomic_path, read_weights_file
 from rac_core.world_models.checkpoints import CheckpointError
 from rac_core.world_models.cyclegan.networks import CycleGANSpec, ResnetGenerator
 
@@ -92,13 +92,8 @@ def load_translator(path: str | Path, map_location: str | torch.device = "cpu") 
             checkpoint (a world-model checkpoint, say) or lacks a field; the message names the file.
     """
     path = Path(path)
-    data = read_weights_only(path, "translator checkpoint", CheckpointError, map_location)
-    if not isinstance(data, dict) or data.get("format") != TRANSLATOR_FORMAT:
-        found = data.get("format") if isinstance(data, dict) else type(data).__name__
-        raise CheckpointError(f"{path} is not a rac CycleGAN translator checkpoint (format {found!r}, expected {TRANSLATOR_FORMAT!r})")
-    missing = [k for k in _REQUIRED if k not in data]
-    if missing:
-        raise CheckpointError(f"translator checkpoint {path} lacks field(s) {', '.join(missing)}")
+    data = read_weights_file(path, CheckpointError, what="translator checkpoint", kind="CycleGAN translator checkpoint", format=TRANSLATOR_FORMAT,
+                             required=_REQUIRED, map_location=map_location)
     try:
         spec = CycleGANSpec.from_dict(data["spec"])
     except (TypeError, ValueError) as exc:

@@ -4,6 +4,7 @@
 # random-policy episodes (9000 frames; the paper: about 1k videos, 12k frames) besides the SO-101's.
 # The same seed, robots, models, collection and training settings as `rac demo`, so the demo's data,
 # models and its VF+State/Pixel row are reused; new: the Franka episodes, the translator, the episodes.
+# The pick_place section does the same for pick-and-place (the paper: CycleGAN 0 %).
 # `rac experiment transfer --config configs/cyclegan.yaml`
 seed: 0
 source: [so101]
@@ -20,3 +21,13 @@ control:
     - {world_model: cyclegan, cost: pixel}
   planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5}
   paper: {VF+State/Pixel: "0 %", CycleGAN/Pixel: "60 %"}
+pick_place:                       # the same section as configs/transfer.yaml's, so its data, 5-D models and VF+State rows are reused
+  episodes: 300
+  robots: [franka]
+  control_episodes: 20
+  views: [1, 2]
+  ee_weight: 0.05
+  controllers:
+    - {world_model: vf_state, cost: pixel}
+    - {world_model: cyclegan, cost: pixel}   # a translator trained on 300 Franka grasping episodes, both views through one generator
+  planner: {kind: cem, samples: 100, elites: 10, iterations: 3, horizon: 5, keep_best: true}

@@ -99,27 +99,27 @@ class CycleGANWorldModel:
 
 
 def build_cyclegan_world_model(config: CycleGANWorldConfig, context: BuildContext) -> CycleGANWorldModel:
-    """Factory: load the translator, build the inner world model through ``context.registry``."""
+    """Factory: load the translator and check it against the cameras, then build the inner world
+    model through ``context.registry`` (a bad translator fails before any inner model is loaded)."""
     if context.registry is None:
         raise ValueError("the cyclegan world model builds its inner world model through the registry, but the build context has none")
-    section = {"action_dim": config.action_dim, **config.world_model}
-    registration = context.registry.get("world_model", str(section["kind"]))
-    inner = registration.factory(registration.config_model.model_validate(section), context)
-    if not isinstance(inner, WorldModel):
-        raise ValueError(f"the inner world model {section['kind']!r} built a {type(inner).__name__}, which is no rac_core.WorldModel")
-    if inner.action_dim != config.action_dim:
-        inner.close()
-        raise ValueError(f"the inner world model takes {inner.action_dim}-D actions, but the cyclegan config says action_dim={config.action_dim}")
     translator = Translator.from_checkpoint(config.translator, context.device)
     if context.cameras:
         sizes = {(c.width, c.height) for c in context.cameras}
         if sizes != {tuple(translator.image_size)}:
-            inner.close()
             w, h = translator.image_size
             raise ValueError(
                 f"translator {config.translator} works on {w}x{h} images, "
                 f"but the cameras are {', '.join(f'{cw}x{ch}' for cw, ch in sorted(sizes))}"
             )
+    section = {"action_dim": config.action_dim, **config.world_model}
+    inner_config = context.registry.config("world_model", section)
+    inner = context.registry.get("world_model", inner_config.kind).factory(inner_config, context)
+    if not isinstance(inner, WorldModel):
+        raise ValueError(f"the inner world model {inner_config.kind!r} built a {type(inner).__name__}, which is no rac_core.WorldModel")
+    if inner.action_dim != config.action_dim:
+        inner.close()
+        raise ValueError(f"the inner world model takes {inner.action_dim}-D actions, but the cyclegan config says action_dim={config.action_dim}")
     return CycleGANWorldModel(translator, inner)
 
 

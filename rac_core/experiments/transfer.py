@@ -84,8 +84,8 @@ def run_transfer(config: TransferConfig, stages_root: Path, console: Console | N
                 models[_model_name(kind, shots=(config.finetune.episodes, target))] = _finetune(runner, config, models[MODEL_LABELS[kind]], shots, target)
 
     translators: dict[str, Stage] = {}
-    if config.cyclegan is not None:
-        for target in _cyclegan_targets(config):
+    if config.cyclegan is not None and config.control is not None:
+        for target in _cyclegan_targets(config.control.robots or config.targets, config.control.controllers):
             shots = _collect(runner, config, target, None, "train", episodes=config.cyclegan.episodes)
             translators[target] = _train_translator(runner, config, target, shots, train_data[config.source[0]])
 
@@ -182,12 +182,10 @@ def _train(runner: StageRunner, config: TransferConfig, kind: str, data: list[St
     return runner.run(f"train-{kind}@{robots}{suffix}", settings, train_model, data)
 
 
-def _cyclegan_targets(config: TransferConfig) -> list[str]:
-    """The control targets a ``cyclegan`` controller runs on (each needs its own translator)."""
-    if config.control is None:
-        return []
-    choices = [c for c in config.control.controllers if c.world_model == "cyclegan"]
-    return [t for t in config.control.robots or config.targets if any(c.runs_on(t) for c in choices)]
+def _cyclegan_targets(robots: list[str], controllers: list[ControllerChoice]) -> list[str]:
+    """The section's ``robots`` a ``cyclegan`` controller among ``controllers`` runs on (each needs its own translator)."""
+    choices = [c for c in controllers if c.world_model == "cyclegan"]
+    return [t for t in robots if any(c.runs_on(t) for c in choices)]
 
 
 def _train_translator(runner: StageRunner, config: TransferConfig, target: str, target_data: Stage, source_data: Stage, suffix: str = "") -> Stage:
@@ -328,7 +326,7 @@ def _pick_place(runner: StageRunner, config: TransferConfig) -> tuple[list[dict[
     models = {kind: _train(runner, config, kind, data, robots, action_dim=5, views=len(cameras), suffix="-pick_place") for kind in pp.kinds}
     translators = {}
     if config.cyclegan is not None:
-        for target in (t for t in pp.robots or config.targets if any(c.world_model == "cyclegan" and c.runs_on(t) for c in pp.controllers)):
+        for target in _cyclegan_targets(pp.robots or config.targets, pp.controllers):
             shots = _collect_grasping(runner, config, target, cameras, episodes=config.cyclegan.episodes)
             translators[target] = _train_translator(runner, config, target, shots, data[0], suffix="-pick_place")
     rows = []

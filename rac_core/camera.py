@@ -77,13 +77,13 @@ _FILE_FIELDS = ("name", "width", "height", "K", "world_to_camera", "metadata")
 ArrayT = TypeVar("ArrayT", torch.Tensor, np.ndarray)
 
 
-
 def resized_intrinsics(K: np.ndarray, size: tuple[int, int], new_size: tuple[int, int]) -> np.ndarray:
     """Pinhole ``K [..., 3, 3]`` of images ``size`` (W, H) resized to ``new_size``; pixel centres
     scale about the image edges (pixel i covers [i, i + 1))."""
     sx, sy = new_size[0] / size[0], new_size[1] / size[1]
     S = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
     return S @ K
+
 
 class CameraFileError(ValueError):
     """A camera or intrinsics file is missing, unreadable or has an invalid field; the message names both."""

@@ -299,6 +299,3 @@ def _scaled(K: np.ndarray, stored: Any, size: tuple[int, int]) -> np.ndarray:
     if not stored or tuple(stored) == tuple(size):
         return K
     return resized_intrinsics(K, tuple(stored), size)
-
-
-

@@ -33,7 +33,8 @@ from pydantic import BaseModel, Field
 from rich.console import Console
 
 from rac_core.experiments.stages import Stage, StageRunner
-from rac_core.experiments.transfer_config import MODEL_LABELS, ControllerChoice, TransferConfig, VariantColumn
+from rac_core.experiments.transfer_config import MODEL_LABELS, ROBOT_AWARE_FIELDS, ControllerChoice, TransferConfig, VariantColumn
+from rac_core.world_models.svg import VARIANTS
 
 __all__ = ["TransferResults", "run_transfer"]  # the config models: rac_core.experiments.transfer_config
 
@@ -163,8 +164,10 @@ def _train(runner: StageRunner, config: TransferConfig, kind: str, data: list[St
            suffix: str = "") -> Stage:
     """Train ``kind`` on ``data`` (every view's sequences when ``views`` > 1)."""
     t = config.train
+    robot_aware = VARIANTS[kind].robot_aware
+    extra = {k: v for k, v in t.extra.items() if robot_aware or k not in ROBOT_AWARE_FIELDS}  # the baselines' keys stay
     settings = {"kind": kind, "preset": t.preset, "steps": t.steps, "batch_size": t.batch_size, "lr": t.lr,
-                "schedule_k": t.schedule_k, "device": t.device, "seed": config.seed, "action_dim": action_dim, **t.extra}
+                "schedule_k": t.schedule_k, "device": t.device, "seed": config.seed, "action_dim": action_dim, **extra}
     if kind == "ra" and t.occluder_probability:
         settings["occluder_probability"] = t.occluder_probability
     train_fields = dict(settings)
@@ -257,7 +260,8 @@ def _control(runner: StageRunner, config: TransferConfig, target: str, choice: C
         _plan_through(controller, translator)
     task = "" if control.task_name == "push" else f"-{control.task_name}"  # push keeps the stage names it always had
     return _run_control(runner, config, f"control-{target}-{choice.stage_model}-{choice.cost}{task}", controller, control.task_fields,
-                        control.episodes, control.gifs, f"{target} {choice.label}{task.replace('-', ' ')}", model, translator)
+                        control.episodes, control.instance_seed, control.gifs, f"{target} {choice.label}{task.replace('-', ' ')}", model,
+                        translator)
 
 
 def _plan_through(controller: dict[str, Any], translator: Stage) -> None:
@@ -291,12 +295,16 @@ def _controller(config: TransferConfig, target: str, choice: ControllerChoice, m
 
 
 def _run_control(runner: StageRunner, config: TransferConfig, name: str, controller: dict[str, Any], task_fields: dict[str, Any],
-                 episodes: int, gifs: bool, label: str, model: Stage | None, translator: Stage | None = None) -> Stage:
-    """Episodes of ``controller`` on the task ``task_fields`` give (its kind and config fields)."""
+                 episodes: int, instance_seed: int | None, gifs: bool, label: str, model: Stage | None, translator: Stage | None = None) -> Stage:
+    """Episodes of ``controller`` on the task ``task_fields`` give (its kind and config fields), on the
+    instances ``instance_seed``, ``instance_seed + 1``, ... (None: from the experiment's seed)."""
     from rac_core.build import build, build_task
 
     task = build_task(task_fields)  # a bad task fails before the stage starts
+    first = config.seed if instance_seed is None else instance_seed
     settings = {"controller": controller, "task": task.name, "steps": task.steps, "episodes": episodes, "seed": config.seed}
+    if first != config.seed:  # only then: stages on the experiment's own instances keep their keys
+        settings["instance_seed"] = first
     fields = {k: v for k, v in task_fields.items() if k not in ("kind", "steps")}
     if fields:  # a task's own fields change its episodes (only then: the stages of tasks at their defaults keep their keys)
         settings["task_fields"] = fields
@@ -306,7 +314,7 @@ def _run_control(runner: StageRunner, config: TransferConfig, name: str, control
 
         built = build(controller)
         env = environment_for(built, task)
-        results = run_episodes(built, env, task, episodes, seed=config.seed, out=folder, gifs=gifs, label=label)
+        results = run_episodes(built, env, task, episodes, seed=first, out=folder, gifs=gifs, label=label)
         env.close()
         built.close()
         return summarise(results)
@@ -345,7 +353,7 @@ def _pick_place(runner: StageRunner, config: TransferConfig) -> tuple[list[dict[
                 if translator is not None:
                     _plan_through(controller, translator)
                 name = f"control-{target}-{choice.world_model}-{choice.cost}-pick_place-{views}view"
-                stage = _run_control(runner, config, name, controller, {"kind": "pick_place"}, pp.control_episodes, pp.gifs,
+                stage = _run_control(runner, config, name, controller, {"kind": "pick_place"}, pp.control_episodes, pp.instance_seed, pp.gifs,
                                      f"{target} {choice.label} pick-and-place, {views} view(s)", model, translator)
                 row = {"robot": target, "controller": choice.label, "views": views, "folder": str(stage.folder), **stage.result}
                 if translator is not None:

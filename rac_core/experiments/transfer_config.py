@@ -29,9 +29,12 @@ __all__ = [
     "PickPlaceSettings",
     "TransferConfig",
     "MODEL_LABELS",
+    "ROBOT_AWARE_FIELDS",
     "COST_LABELS",
 ]
 
+ROBOT_AWARE_FIELDS = ("inpaint_hidden", "mask_margin", "occluder_probability")
+"""Training fields that only a robot-aware kind reads (the others ignore them)."""
 MODEL_LABELS = {"ra": "RA", "vf": "VF", "vf_state": "VF+State", "simulator": "Simulator", "cyclegan": "CycleGAN"}
 COST_LABELS = {"ra": "RA", "pixel": "Pixel"}
 # Bounds far above any real run, below what would exhaust memory or disk.
@@ -81,7 +84,10 @@ class TrainSettings(_Settings):
         occluder_probability: share of sequences with random occluders added to the robot masks
             (``ra`` only; 0 trains as in the paper).
         device: ``cpu`` or ``cuda`` (any torch device string).
-        extra: any further :class:`~rac_core.training.TrainConfig` fields, validated as such.
+        extra: any further :class:`~rac_core.training.TrainConfig` fields, validated as such, e.g.
+            ``{seed: 1}`` (a second training seed on the same data) or ``{inpaint_hidden: true}``.
+            The robot-aware options (:data:`ROBOT_AWARE_FIELDS`) reach the ``ra`` models only, so the
+            baselines' stages are reused.
     """
 
     preset: Literal["cpu", "paper"] = "cpu"
@@ -169,8 +175,11 @@ class ControlSettings(_Settings):
             ``steps`` excepted (``steps`` below sets it). Pick-and-place has its own section.
         paper: the paper's figure per controller label (e.g. ``{RA/RA: 5/5}``), shown beside the
             measured one in the report.
-        episodes: episodes per controller and robot (instances ``seed``, ``seed + 1``, ...), at
-            most 10 000.
+        episodes: episodes per controller and robot (instances ``instance_seed``,
+            ``instance_seed + 1``, ...), at most 10 000.
+        instance_seed: the first task instance (default: the experiment's ``seed``). Data, training
+            and planning keep the experiment's seed, so a table can be reported on instances that no
+            tuning run looked at while every finished model is reused.
         steps: actions per episode (the paper's push: 10), at most 100.
         controllers: the controllers compared.
         planner: planner config (any installed planner kind and its fields).
@@ -181,6 +190,7 @@ class ControlSettings(_Settings):
 
     task: str | dict[str, Any] = "push"
     episodes: int = Field(20, ge=1, le=MAX_CONTROL_EPISODES)
+    instance_seed: Seed | None = None
     steps: int = Field(10, ge=1, le=MAX_ACTIONS)
     controllers: list[ControllerChoice] = Field(default_factory=_default_controllers, min_length=1)
     planner: dict[str, Any] = Field(default_factory=_default_planner)
@@ -237,7 +247,10 @@ class PickPlaceSettings(_Settings):
     Attributes:
         episodes: grasping training episodes per source robot.
         length: frames per training episode.
-        control_episodes: episodes per controller, robot and view count (instances ``seed``, ``seed + 1``, ...).
+        control_episodes: episodes per controller, robot and view count (instances ``instance_seed``,
+            ``instance_seed + 1``, ...).
+        instance_seed: the first task instance (default: the experiment's ``seed``), as in
+            :class:`ControlSettings`.
         views: the view counts compared: 1 (main view) and/or 2 (main + side view).
         controllers: the controllers compared.
         ee_weight: lambda of the ``ra`` cost's end-effector term, sized so that it and the image
@@ -264,6 +277,7 @@ class PickPlaceSettings(_Settings):
     episodes: int = Field(300, ge=1, le=MAX_EPISODES)
     length: int = Field(30, ge=7, le=MAX_LENGTH)
     control_episodes: int = Field(10, ge=1, le=MAX_CONTROL_EPISODES)
+    instance_seed: Seed | None = None
     views: list[int] = Field(default_factory=lambda: [1, 2], min_length=1)
     controllers: list[ControllerChoice] = Field(default_factory=_default_controllers, min_length=1)
     ee_weight: float = Field(0.05, ge=0.0, allow_inf_nan=False)

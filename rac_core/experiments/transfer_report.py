@@ -19,6 +19,8 @@ from rac_core.stats import exact_mcnemar
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
+    from rac_core.experiments.transfer_config import TransferConfig
+
 __all__ = [
     "write_transfer_report",
     "summary_lines",
@@ -128,7 +130,7 @@ def write_transfer_report(results: TransferResults, folder: Path, title: str, mi
             report.paragraph(f"Task `{control.task_name}`{given}: {_task_description(control.task_name)}.")
         header, rows = SUCCESS_HEADER, success_rows(results)
         caption = (f"{control.task_name}, {control.episodes} episodes per controller on the same instances "
-                   f"(seeds {config.seed}-{config.seed + control.episodes - 1}); planner: {planner}")
+                   f"({_instances(config, control.instance_seed, control.episodes)}); planner: {planner}")
         if control.paper:
             header = [*header, "paper"]
             rows = [[*cells, control.paper.get(row["controller"], "-")] for cells, row in zip(rows, results.control)]
@@ -149,7 +151,8 @@ def write_transfer_report(results: TransferResults, folder: Path, title: str, mi
         )
         rows = [[*row, f"{r['lifted']}/{r['episodes']}" if "lifted" in r else "-"] for row, r in zip(success_rows(results, "pick_place"), results.pick_place)]
         report.table([*SUCCESS_HEADER, "block lifted"], rows,
-                     caption=f"{pp.control_episodes} episodes per controller and view count on the same instances; planner: {planner}")
+                     caption=f"{pp.control_episodes} episodes per controller and view count on the same instances "
+                             f"({_instances(config, pp.instance_seed, pp.control_episodes)}); planner: {planner}")
         report.figure(plot_success_rates(results.pick_place, "zero-shot pick-and-place"), "success_pick_place", caption="success rate with its 95% Wilson interval")
         shown = set()  # one translator serves a target's 1- and 2-view rows
         for row in (r for r in results.pick_place if "translator" in r and r["translator"]["folder"] not in shown):
@@ -305,6 +308,12 @@ def _translator(report: Report, row: dict, task: str = "push") -> None:
 
         name = f"translation_{row['robot']}_{task}"
         report.image(iio.imread(grid)[..., :3], name, caption="held-out frames: input | translated | reconstructed", scale=4)
+
+
+def _instances(config: TransferConfig, instance_seed: int | None, episodes: int) -> str:
+    """``seeds A-B``: the task instances of a control section (from the experiment's seed unless given)."""
+    first = config.seed if instance_seed is None else instance_seed
+    return f"seeds {first}-{first + episodes - 1}"
 
 
 def _task_description(name: str) -> str:

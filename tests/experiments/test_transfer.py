@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 
 from rac_core.cli import app
 from rac_core.experiments import load_transfer_config
+from rac_core.world_models.checkpoints import load_checkpoint
 
 TINY = {
     "collect": {"episodes": 3, "eval_episodes": 1, "length": 8, "workers": 1},
@@ -48,6 +49,23 @@ def test_demo_runs_end_to_end_and_a_rerun_reuses_every_stage(tmp_path: Path) -> 
     assert newest != report
     stages = json.loads((newest / "results.json").read_text())["stages"]
     assert stages and all(stage["reused"] for stage in stages)
+
+    # Fresh instances and a robot-aware training option: the data and the VF+State model are
+    # reused, the RA model is trained again, and the episodes start at the new instance seed.
+    config.write_text(yaml.safe_dump({**TINY, "train": {**TINY["train"], "extra": {"inpaint_hidden": True}},
+                                      "control": {**TINY["control"], "instance_seed": 7}}))
+    third = CliRunner().invoke(app, ["demo", "--config", str(config), "--runs", str(runs)])
+    assert third.exit_code == 0, third.output
+    latest = max((p for p in runs.iterdir() if p.is_dir() and p.name != "stages"), key=lambda p: p.name)
+    results = json.loads((latest / "results.json").read_text())
+    reused = {stage["stage"]: stage["reused"] for stage in results["stages"]}
+    assert reused["train-vf_state@so101"] and not reused["train-ra@so101"]
+    assert all(reused[name] for name in reused if name.startswith("collect-"))
+    assert not reused["control-franka-ra-ra"] and not reused["control-franka-vf_state-pixel"]
+    for row in results["control"]:
+        assert [p.name for p in Path(row["folder"]).glob("episode-*.json")] == ["episode-00007.json"]
+    assert "seeds 7-7" in (latest / "report.md").read_text()
+    assert load_checkpoint(results["models"]["RA"]).spec.inpaint_hidden
 
 
 def test_controllers_must_use_trained_models() -> None:

@@ -458,6 +458,22 @@ def evaluate_world_pixels_command(
     console.print(results.to_markdown(), soft_wrap=True)
 
 
+@evaluate_app.command("control")
+def evaluate_control_command(
+    run: list[str] = typer.Option(..., "--run", "-r", help="NAME=FOLDER of a finished control run (`rac control --out`); repeat; the first is the reference."),
+    out: Path | None = typer.Option(None, "--out", "-o", help="Also write the tables to this markdown file."),
+) -> None:
+    """Success with its 95% Wilson interval per run, and the first run against each other one on their shared instances (exact McNemar)."""
+    from rac_core.eval.control_runs import compare_control_runs
+
+    text = compare_control_runs(_named(run, "--run"))
+    console.print(text, soft_wrap=True, markup=False)
+    if out is not None:
+        from rac_core.io import atomic_write_text
+
+        atomic_write_text(out, text + "\n")
+
+
 @app.command("control")
 def control_command(
     config: Path = typer.Option(..., "--config", "-c", help="Controller YAML (robot, world model, cost, planner, cameras)."),

@@ -12,9 +12,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from rac_core.eval.control_runs import paired_counts, read_control_run
 from rac_core.eval.report import Report
 from rac_core.experiments.transfer import TransferResults
-from rac_core.stats import exact_mcnemar
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -75,29 +75,19 @@ PAIRED_HEADER = ["robot", "task", "RA/RA vs", "instances", "both", "RA/RA only",
 REFERENCE = "RA/RA"  # the controller every other one is tested against, on the same instances
 
 
-def _outcomes(row: dict) -> dict[int, bool]:
-    """Instance seed -> success of every episode a control row ran (its episode JSON files)."""
-    return {int(r["seed"]): bool(r["success"]) for r in (json.loads(f.read_text()) for f in sorted(Path(row["folder"]).glob("episode-*.json")))}
-
-
 def paired_rows(rows: list[dict]) -> list[list[str]]:
     """RA/RA against every other controller of the same robot and task (and view count), on the
     instances both ran: the 2 x 2 counts and the exact McNemar p of the discordant pairs."""
     out = []
     for ref in (r for r in rows if r["controller"] == REFERENCE):
         task = f"pick-and-place, {ref['views']} view(s)" if "views" in ref else ref.get("task", "push")
-        first = _outcomes(ref)
+        first = read_control_run(Path(ref["folder"])).outcomes()
         for other in rows:
             if other is ref or other["robot"] != ref["robot"] or other.get("views") != ref.get("views"):
                 continue
-            second = _outcomes(other)
-            seeds = sorted(set(first) & set(second))
-            both = sum(first[s] and second[s] for s in seeds)
-            only_ref = sum(first[s] and not second[s] for s in seeds)
-            only_other = sum(second[s] and not first[s] for s in seeds)
-            neither = len(seeds) - both - only_ref - only_other
-            p = exact_mcnemar(only_ref, only_other)
-            out.append([ref["robot"], task, other["controller"], str(len(seeds)), str(both), str(only_ref), str(only_other), str(neither), f"{p:.3g}"])
+            c = paired_counts(first, read_control_run(Path(other["folder"])).outcomes())
+            out.append([ref["robot"], task, other["controller"], str(c.instances), str(c.both), str(c.only_first), str(c.only_second), str(c.neither),
+                        f"{c.p:.3g}"])
     return out
 
 

@@ -176,7 +176,8 @@ def test_paired_rows_count_the_same_instances(tmp_path: Path) -> None:
         folder = tmp_path / name
         folder.mkdir()
         for seed, ok in enumerate(successes):
-            (folder / f"episode-{seed:05d}.json").write_text(json.dumps({"seed": seed, "success": ok}))
+            episode = {"task": "pick_place", "seed": seed, "robot": "franka", "success": ok, "start_distance": 0.1, "final_distance": 0.0 if ok else 0.1}
+            (folder / f"episode-{seed:05d}.json").write_text(json.dumps(episode))
         return {"controller": controller, "robot": "franka", "views": views, "folder": str(folder)}
 
     rows = [row("a", "RA/RA", 1, [True, True, False, True]), row("b", "VF+State/Pixel", 1, [False, True, False, False, True]),

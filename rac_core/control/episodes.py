@@ -206,7 +206,8 @@ LIFT_HEIGHT = 0.02  # metres above its start: the object was picked up (a push n
 
 
 def summarise(results: list[EpisodeResult]) -> dict:
-    """Success rate with its 95% Wilson interval, distances (metres), planning time per action and,
+    """Success rate with its 95% Wilson interval, distances (metres; ``closest``: the object's nearest
+    approach to its goal over the episode, the start included), planning time per action and,
     when the episodes recorded the object's positions, ``lifted``: episodes in which the object
     rose ``LIFT_HEIGHT`` above its start."""
     if not results:
@@ -224,6 +225,7 @@ def summarise(results: list[EpisodeResult]) -> dict:
         "final_distance_mean": float(final.mean()),
         "final_distance_median": float(np.median(final)),
         "start_distance_mean": float(np.mean([r.start_distance for r in results])),
+        "closest_distance_mean": float(np.mean([min([r.start_distance, *r.distances]) for r in results])),
         "planning_seconds_per_action": float(seconds.mean()),
         **lifted,
     }

@@ -54,7 +54,7 @@ def machine_line() -> str:
 
 def success_rows(results: TransferResults, section: str = "control") -> list[list[str]]:
     """Rows of a control table (``control`` or ``pick_place``): controller (and views), robot,
-    successes, rate [95% CI], final distance, seconds."""
+    successes, rate [95% CI], final distance, closest distance, seconds."""
     rows = []
     for row in getattr(results, section):
         low, high = row["success_ci95"]
@@ -65,12 +65,14 @@ def success_rows(results: TransferResults, section: str = "control") -> list[lis
             f"{row['successes']}/{row['episodes']}",
             f"{row['success_rate']:.0%} [{low:.0%}, {high:.0%}]",
             f"{100 * row['final_distance_mean']:.1f} (from {100 * row['start_distance_mean']:.1f})",
+            f"{100 * row['closest_distance_mean']:.1f}" if "closest_distance_mean" in row else "-",  # not in rows of older runs
             f"{row['planning_seconds_per_action']:.1f}",
         ])
     return rows
 
 
-SUCCESS_HEADER = ["controller (model/cost)", "robot", "successes", "rate [95% CI]", "final distance, cm (start)", "planning s/action"]
+SUCCESS_HEADER = ["controller (model/cost)", "robot", "successes", "rate [95% CI]", "final distance, cm (start)", "closest, cm",
+                  "planning s/action"]
 PAIRED_HEADER = ["robot", "task", "RA/RA vs", "instances", "both", "RA/RA only", "other only", "neither", "exact McNemar p"]
 REFERENCE = "RA/RA"  # the controller every other one is tested against, on the same instances
 

@@ -85,6 +85,10 @@ def test_summary_and_wilson_interval() -> None:
     with pytest.raises(ValueError, match="successes"):
         wilson_interval(5, 4)
     assert "lifted" not in summary  # no object positions recorded
+    # The closest approach counts the start too: one episode came to 1 cm and was pushed off to 5 cm.
+    overshot = EpisodeResult("push", 0, "franka", False, 0.06, 0.05, distances=[0.03, 0.01, 0.05])
+    never = EpisodeResult("push", 1, "franka", False, 0.06, 0.07, distances=[0.07, 0.08, 0.07])
+    assert summarise([overshot, never])["closest_distance_mean"] == pytest.approx((0.01 + 0.06) / 2)
 
 
 def test_summary_counts_episodes_that_lift_the_object() -> None:

@@ -120,7 +120,9 @@ def test_a_second_collection_into_the_folder_fails_at_once_and_a_killed_one_bloc
 
 
 def test_machines_splitting_a_collection_may_run_at_once(tmp_path: Path) -> None:
-    proc = start(tmp_path, "--seconds", "0.2", "--shard", "0/2")
+    # Slow enough (12 episodes x 0.6 s) that the other half is written and the lock tested while
+    # this one still runs, even on a machine busy with other work.
+    proc = start(tmp_path, "--seconds", "0.6", "--shard", "0/2")
     try:
         wait_for(tmp_path / shard_name(0), proc)
         other = collect(MAKE, EPISODES, tmp_path, episodes_per_shard=PER_SHARD, shard=(1, 2), progress=False)

@@ -66,7 +66,9 @@ def test_paired_rows_name_the_task(tmp_path: Path) -> None:
         folder = tmp_path / name
         folder.mkdir()
         for seed, ok in enumerate(successes):
-            (folder / f"episode-{seed:05d}.json").write_text(json.dumps({"seed": seed, "success": ok}))
+            episode = {"task": "push_other_agent", "seed": seed, "robot": "franka", "success": ok, "start_distance": 0.06,
+                       "final_distance": 0.01 if ok else 0.05}
+            (folder / f"episode-{seed:05d}.json").write_text(json.dumps(episode))
         return {"controller": controller, "robot": "franka", "task": "push_other_agent", "folder": str(folder)}
 
     rows = [row("a", "RA/RA", [True, True, False]), row("b", "RA/Pixel", [False, True, False])]

@@ -13,13 +13,12 @@ shows a closest distance well below its final one.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-from rac_core.control.episodes import EpisodeResult
-from rac_core.stats import exact_mcnemar, wilson_interval
+from rac_core.control.episodes import EpisodeResult, summarise
+from rac_core.stats import exact_mcnemar
 
 __all__ = ["ControlRun", "PairedCounts", "read_control_run", "paired_counts", "compare_control_runs"]
 
@@ -50,20 +49,18 @@ class ControlRun:
         return f"{first}-{last}" + ("" if last - first + 1 == len(self.episodes) else f" ({len(self.episodes)} of them)")
 
     def summary_row(self) -> list[str]:
-        """Cells of :data:`SUMMARY_HEADER`."""
-        results = list(self.episodes.values())
-        successes = sum(r.success for r in results)
-        low, high = wilson_interval(successes, len(results))
-        closest = [min([r.start_distance, *r.distances]) for r in results]
-        seconds = [s for r in results for s in r.planning_seconds]
+        """Cells of :data:`SUMMARY_HEADER`, from the run's :func:`~rac_core.control.episodes.summarise`."""
+        summary = summarise(list(self.episodes.values()))
+        low, high = summary["success_ci95"]
+        seconds = summary["planning_seconds_per_action"]
         return [
             self.name,
             self.instances(),
-            f"{successes}/{len(results)}",
-            f"{successes / len(results):.0%} [{low:.0%}, {high:.0%}]",
-            f"{100 * np.mean([r.final_distance for r in results]):.1f} (from {100 * np.mean([r.start_distance for r in results]):.1f})",
-            f"{100 * np.mean(closest):.1f}",
-            f"{np.mean(seconds):.1f}" if seconds else "-",
+            f"{summary['successes']}/{summary['episodes']}",
+            f"{summary['success_rate']:.0%} [{low:.0%}, {high:.0%}]",
+            f"{100 * summary['final_distance_mean']:.1f} (from {100 * summary['start_distance_mean']:.1f})",
+            f"{100 * summary['closest_distance_mean']:.1f}",
+            "-" if math.isnan(seconds) else f"{seconds:.1f}",  # NaN: no planning time recorded
         ]
 
 

@@ -168,7 +168,7 @@ def _train(runner: StageRunner, config: TransferConfig, kind: str, data: list[St
     extra = {k: v for k, v in t.extra.items() if robot_aware or k not in ROBOT_AWARE_FIELDS}  # the baselines' keys stay
     settings = {"kind": kind, "preset": t.preset, "steps": t.steps, "batch_size": t.batch_size, "lr": t.lr,
                 "schedule_k": t.schedule_k, "device": t.device, "seed": config.seed, "action_dim": action_dim, **extra}
-    if kind == "ra" and t.occluder_probability:
+    if robot_aware and t.occluder_probability:
         settings["occluder_probability"] = t.occluder_probability
     train_fields = dict(settings)
     if views > 1:
@@ -301,7 +301,7 @@ def _run_control(runner: StageRunner, config: TransferConfig, name: str, control
     from rac_core.build import build, build_task
 
     task = build_task(task_fields)  # a bad task fails before the stage starts
-    first = config.seed if instance_seed is None else instance_seed
+    first = config.first_instance(instance_seed)
     settings = {"controller": controller, "task": task.name, "steps": task.steps, "episodes": episodes, "seed": config.seed}
     if first != config.seed:  # only then: stages on the experiment's own instances keep their keys
         settings["instance_seed"] = first

@@ -413,6 +413,10 @@ class TransferConfig(_Settings):
     control: ControlSettings | None = Field(default_factory=ControlSettings)
     pick_place: PickPlaceSettings | None = None
 
+    def first_instance(self, instance_seed: int | None) -> int:
+        """The first task instance of a control section whose ``instance_seed`` is this (None: ``seed``)."""
+        return self.seed if instance_seed is None else instance_seed
+
     @field_validator("models")
     @classmethod
     def _known_models(cls, models: list[str]) -> list[str]:

@@ -304,7 +304,7 @@ def _translator(report: Report, row: dict, task: str = "push") -> None:
 
 def _instances(config: TransferConfig, instance_seed: int | None, episodes: int) -> str:
     """``seeds A-B``: the task instances of a control section (from the experiment's seed unless given)."""
-    first = config.seed if instance_seed is None else instance_seed
+    first = config.first_instance(instance_seed)
     return f"seeds {first}-{first + episodes - 1}"
 
 

@@ -22,12 +22,13 @@ work) after one warm-up step.
 World models: ``static`` (no work: the share outside it is the whole overhead), ``simulator``
 (ground-truth MuJoCo, :mod:`rac_core.world_models.simulator`), the learned ``ra`` model at the
 ``cpu`` and ``paper`` presets with fresh weights (the forward pass costs the same trained or not)
-and, given ``--checkpoint``, a trained one. Budgets: the paper's CEM (300 samples x 10 iterations,
+and, given ``--checkpoint`` (repeatable, ``NAME=PATH``), trained ones. Budgets: the paper's CEM (300 samples x 10 iterations,
 top 10), the budget of the cost study and the paper's zero-shot Franka runs (100 x 3, top 10), the
 cheaper iCEM budget of the cost study (50 x 3, top 5, coloured noise beta 2, 30 % elite carry-over,
 best sequence kept) and MPPI with as many candidates as the study budget (100 x 3).
 
     python benchmarks/bench_planning_overhead.py --checkpoint runs/ra/checkpoint.pt
+    python benchmarks/bench_planning_overhead.py --models static --checkpoint old=a.pt --checkpoint new=b.pt
     python benchmarks/bench_planning_overhead.py --models "ra cpu" "ra paper" --budgets "study (100 x 3)"
     python benchmarks/bench_planning_overhead.py --append benchmarks/RESULTS.md
     python benchmarks/bench_planning_overhead.py --device cuda --models "ra cpu" "ra paper"
@@ -158,12 +159,14 @@ WORLD_MODELS: dict[str, dict[str, Any]] = {
 }
 
 
-def world_models(names: list[str], checkpoint: Path | None) -> dict[str, dict[str, Any]]:
+def world_models(names: list[str], checkpoints: list[str]) -> dict[str, dict[str, Any]]:
+    """The chosen fresh-weight rows, then one row per ``NAME=PATH`` (or bare ``PATH``) trained ``ra`` checkpoint."""
     models = {name: WORLD_MODELS[name] for name in names}
-    if checkpoint is not None:
-        if not checkpoint.is_file():
-            raise SystemExit(f"checkpoint not found: {checkpoint}")
-        models["ra (trained)"] = {"kind": "ra", "checkpoint": str(checkpoint)}
+    for item in checkpoints:
+        name, _, path = item.rpartition("=")
+        if not Path(path).is_file():
+            raise SystemExit(f"checkpoint not found: {path}")
+        models[name or "ra (trained)"] = {"kind": "ra", "checkpoint": path}
     return models
 
 
@@ -188,7 +191,8 @@ def run(models: dict[str, dict[str, Any]], budgets: list[str], repeats: int, dev
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", type=Path, help="also time a trained ra world model (64 x 48, 2-D actions)")
+    parser.add_argument("--checkpoint", action="append", default=[], metavar="[NAME=]PATH",
+                        help="also time a trained ra world model (64 x 48, 2-D actions); repeat for several")
     parser.add_argument("--models", nargs="+", choices=list(WORLD_MODELS), default=list(WORLD_MODELS), help="world models to time")
     parser.add_argument("--budgets", nargs="+", choices=list(BUDGETS), default=list(BUDGETS), help="planner budgets to time")
     parser.add_argument("--repeats", type=int, default=3, help="timed planning steps per row (the median is reported)")

@@ -39,7 +39,7 @@ setting, steps = sys.argv[1], int(sys.argv[2])
 sys.path.insert(0, os.path.dirname(os.path.abspath(sys.argv[3])))
 import torch
 from rac_core import threads
-from bench_world_model import train_step_seconds
+from bench_world_model import preset_network, train_step_seconds
 cpus = os.cpu_count() or 1
 if setting.startswith("rac's choice"):
     choice = threads.configure_threads(interval=2.0)
@@ -49,7 +49,7 @@ else:
     torch.set_num_threads(count)
     reason = setting
 spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if setting.endswith("busy later") else None
-seconds, _ = train_step_seconds("cpu", torch.device("cpu"), 16, 5, steps, each_step=threads.tick)
+seconds = train_step_seconds(preset_network("cpu"), torch.device("cpu"), 16, 5, steps, each_step=threads.tick)
 if spinner is not None:
     spinner.kill()
     reason += f"; {torch.get_num_threads()} once the core was busy"

@@ -163,6 +163,8 @@ def _training_datasets(stages: list[Stage], action_dim: int, n_future: int = 5, 
 def _train(runner: StageRunner, config: TransferConfig, kind: str, data: list[Stage], robots: str, action_dim: int = 2, views: int = 1,
            suffix: str = "") -> Stage:
     """Train ``kind`` on ``data`` (every view's sequences when ``views`` > 1)."""
+    from rac_core.training import TrainConfig
+
     t = config.train
     robot_aware = VARIANTS[kind].robot_aware
     extra = {k: v for k, v in t.extra.items() if robot_aware or k not in ROBOT_AWARE_FIELDS}  # the baselines' keys stay
@@ -171,11 +173,13 @@ def _train(runner: StageRunner, config: TransferConfig, kind: str, data: list[St
     if robot_aware and t.occluder_probability:
         settings["occluder_probability"] = t.occluder_probability
     train_fields = dict(settings)
+    # The preset resolved to its sizes: when a preset's sizes change, its models train anew.
+    settings["network"] = TrainConfig.model_validate(train_fields).sizes()
     if views > 1:
         settings["views"] = views  # not a TrainConfig field: which datasets it reads
 
     def train_model(folder: Path) -> dict:
-        from rac_core.training import TrainConfig, train
+        from rac_core.training import train
 
         train_config = TrainConfig.model_validate(train_fields)
         datasets, prints = _training_datasets(data, train_config.action_dim, train_config.n_future, views)

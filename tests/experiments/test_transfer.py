@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 from rac_core.cli import app
 from rac_core.experiments import load_transfer_config
 from rac_core.world_models.checkpoints import load_checkpoint
+from rac_core.world_models.svg import PRESETS
 
 TINY = {
     "collect": {"episodes": 3, "eval_episodes": 1, "length": 8, "workers": 1},
@@ -22,7 +23,7 @@ TINY = {
 }
 
 
-def test_demo_runs_end_to_end_and_a_rerun_reuses_every_stage(tmp_path: Path) -> None:
+def test_demo_runs_end_to_end_and_a_rerun_reuses_every_stage(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     config = tmp_path / "tiny.yaml"
     config.write_text(yaml.safe_dump(TINY))
     runs = tmp_path / "runs"
@@ -66,6 +67,17 @@ def test_demo_runs_end_to_end_and_a_rerun_reuses_every_stage(tmp_path: Path) -> 
         assert [p.name for p in Path(row["folder"]).glob("episode-*.json")] == ["episode-00007.json"]
     assert "seeds 7-7" in (latest / "report.md").read_text()
     assert load_checkpoint(results["models"]["RA"]).spec.inpaint_hidden
+
+    # A preset whose sizes change (a new release of `cpu`) trains every model anew on the same data.
+    monkeypatch.setitem(PRESETS, "cpu", {**PRESETS["cpu"], "g_dim": PRESETS["cpu"]["g_dim"] + 8})
+    fourth = CliRunner().invoke(app, ["demo", "--config", str(config), "--runs", str(runs)])
+    assert fourth.exit_code == 0, fourth.output
+    latest = max((p for p in runs.iterdir() if p.is_dir() and p.name != "stages"), key=lambda p: p.name)
+    results = json.loads((latest / "results.json").read_text())
+    reused = {stage["stage"]: stage["reused"] for stage in results["stages"]}
+    assert not reused["train-vf_state@so101"] and not reused["train-ra@so101"]
+    assert all(reused[name] for name in reused if name.startswith("collect-"))
+    assert load_checkpoint(results["models"]["RA"]).spec.g_dim == PRESETS["cpu"]["g_dim"]
 
 
 def test_controllers_must_use_trained_models() -> None:

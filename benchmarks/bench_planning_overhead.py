@@ -28,7 +28,7 @@ cheaper iCEM budget of the cost study (50 x 3, top 5, coloured noise beta 2, 30 
 best sequence kept) and MPPI with as many candidates as the study budget (100 x 3).
 
     python benchmarks/bench_planning_overhead.py --checkpoint runs/ra/checkpoint.pt
-    python benchmarks/bench_planning_overhead.py --models static --checkpoint old=a.pt --checkpoint new=b.pt
+    python benchmarks/bench_planning_overhead.py --models --checkpoint old=a.pt --checkpoint new=b.pt
     python benchmarks/bench_planning_overhead.py --models "ra cpu" "ra paper" --budgets "study (100 x 3)"
     python benchmarks/bench_planning_overhead.py --append benchmarks/RESULTS.md
     python benchmarks/bench_planning_overhead.py --device cuda --models "ra cpu" "ra paper"
@@ -193,7 +193,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", action="append", default=[], metavar="[NAME=]PATH",
                         help="also time a trained ra world model (64 x 48, 2-D actions); repeat for several")
-    parser.add_argument("--models", nargs="+", choices=list(WORLD_MODELS), default=list(WORLD_MODELS), help="world models to time")
+    parser.add_argument("--models", nargs="*", choices=list(WORLD_MODELS), default=list(WORLD_MODELS), help="world models to time")
     parser.add_argument("--budgets", nargs="+", choices=list(BUDGETS), default=list(BUDGETS), help="planner budgets to time")
     parser.add_argument("--repeats", type=int, default=3, help="timed planning steps per row (the median is reported)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is faster when other jobs share the cores)")

@@ -101,17 +101,15 @@ PRESETS: dict[str, dict[str, Any]] = {
         space_to_depth=False,
     ),
     # Lean enough to train on a 2-core CPU in minutes and to plan at interactive rates: no
-    # convolution at full resolution (space-to-depth) and narrow ConvLSTMs. Narrowed from
-    # channels (16, 32, 48), g_dim 48, predictor_dim 48, latent_dim 24 (0.37 M parameters), which
-    # predicted as well (benchmarks/RESULTS.md, "A narrower cpu preset").
+    # convolution at full resolution (space-to-depth) and narrow ConvLSTMs.
     "cpu": dict(
-        channels=(16, 24, 32),
+        channels=(16, 32, 48),
         convs_per_block=1,
-        g_dim=32,
+        g_dim=48,
         z_dim=8,
-        predictor_dim=32,
+        predictor_dim=48,
         predictor_layers=1,
-        latent_dim=16,
+        latent_dim=24,
         latent_layers=1,
         space_to_depth=True,
     ),

@@ -22,8 +22,8 @@ work) after one warm-up step.
 World models: ``static`` (no work: the share outside it is the whole overhead), ``simulator``
 (ground-truth MuJoCo, :mod:`rac_core.world_models.simulator`), the learned ``ra`` model at the
 ``cpu`` and ``paper`` presets with fresh weights (the forward pass costs the same trained or not)
-and, given ``--checkpoint`` (repeatable, ``NAME=PATH``), trained ones. Budgets: the paper's CEM (300 samples x 10 iterations,
-top 10), the budget of the cost study and the paper's zero-shot Franka runs (100 x 3, top 10), the
+and, given ``--checkpoint`` (repeatable, ``NAME=PATH``), trained ones. Budgets: the paper's CEM
+(300 samples x 10 iterations, top 10), the budget of the cost study and the paper's zero-shot Franka runs (100 x 3, top 10), the
 cheaper iCEM budget of the cost study (50 x 3, top 5, coloured noise beta 2, 30 % elite carry-over,
 best sequence kept) and MPPI with as many candidates as the study budget (100 x 3).
 

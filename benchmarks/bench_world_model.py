@@ -8,7 +8,7 @@
 trained weights for the rollout, fresh ones of the same shape for the training step); rows of one
 run alternate their repeats, so a machine that gets busier or quieter affects them alike.
 
-For each preset (robot-aware kind, 64 x 48 images, 2-D actions) and device (CPU, and CUDA when
+For each preset or checkpoint (robot-aware kind, 64 x 48 images, 2-D actions) and device (CPU, and CUDA when
 available) it reports the median over repeats of
 
 * one training step (batch 16 x 5 predicted frames, forward + backward + Adam) as samples/s;

@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml $(addsuffix pyproject.toml,$(PLUGINS))
 	$(BIN)/python -m pip install -q -e ".[test]" $(addprefix -e ,$(PLUGINS))
 	touch $@
 
-# SO-101 -> Franka zero-shot transfer end to end (about 30 min on 2 CPU cores); report in runs/<timestamp>/.
+# SO-101 -> Franka zero-shot transfer end to end (25-40 min on 2 CPU cores); report in runs/<timestamp>/.
 demo: setup
 	$(BIN)/rac plugins
 	$(BIN)/rac demo

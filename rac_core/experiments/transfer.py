@@ -163,7 +163,7 @@ def _training_datasets(stages: list[Stage], action_dim: int, n_future: int = 5, 
 def _train(runner: StageRunner, config: TransferConfig, kind: str, data: list[Stage], robots: str, action_dim: int = 2, views: int = 1,
            suffix: str = "") -> Stage:
     """Train ``kind`` on ``data`` (every view's sequences when ``views`` > 1)."""
-    from rac_core.training import TrainConfig
+    from rac_core.training import TrainConfig, train
 
     t = config.train
     robot_aware = VARIANTS[kind].robot_aware
@@ -172,16 +172,12 @@ def _train(runner: StageRunner, config: TransferConfig, kind: str, data: list[St
                 "schedule_k": t.schedule_k, "device": t.device, "seed": config.seed, "action_dim": action_dim, **extra}
     if robot_aware and t.occluder_probability:
         settings["occluder_probability"] = t.occluder_probability
-    train_fields = dict(settings)
-    # The preset resolved to its sizes: when a preset's sizes change, its models train anew.
-    settings["network"] = TrainConfig.model_validate(train_fields).sizes()
+    train_config = TrainConfig.model_validate(settings)
+    settings["network"] = train_config.sizes()  # the preset resolved: when its sizes change, its models train anew
     if views > 1:
         settings["views"] = views  # not a TrainConfig field: which datasets it reads
 
     def train_model(folder: Path) -> dict:
-        from rac_core.training import train
-
-        train_config = TrainConfig.model_validate(train_fields)
         datasets, prints = _training_datasets(data, train_config.action_dim, train_config.n_future, views)
         result = train(train_config, datasets, folder, fingerprint=prints)
         return {"checkpoint": str(result.checkpoint), "loss": result.loss, "samples_per_s": result.samples_per_s}

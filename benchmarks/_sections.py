@@ -36,6 +36,23 @@ def header(title: str, *details: str) -> str:
     return "\n".join(lines + [f"- {d}" for d in details]) + "\n"
 
 
+def named_paths(items: list[str], what: str, bare_name: str | None = None) -> dict[str, Path]:
+    """``NAME=PATH`` arguments as ``{name: path}``; a bare ``PATH`` is named ``bare_name`` where that is given.
+
+    Raises:
+        ValueError: an item without a name or a path (named, with ``what``, the option).
+    """
+    named = {}
+    for item in items:
+        name, sep, path = item.partition("=")
+        if not sep and bare_name is not None:
+            name, path = bare_name, item
+        if not name or not path:
+            raise ValueError(f"{what} must be NAME=PATH, got {item!r}")
+        named[name] = Path(path)
+    return named
+
+
 def emit(section: str, append: Path | None) -> None:
     """Print the section and, given a path, append it to that markdown file."""
     print(section)

@@ -50,7 +50,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import torch  # noqa: E402
 import yaml  # noqa: E402
-from _sections import emit, header  # noqa: E402
+from _sections import emit, header, named_paths  # noqa: E402
 
 import rac_core  # noqa: E402
 from rac_core.build import build_task  # noqa: E402
@@ -159,14 +159,13 @@ WORLD_MODELS: dict[str, dict[str, Any]] = {
 }
 
 
-def world_models(names: list[str], checkpoints: list[str]) -> dict[str, dict[str, Any]]:
-    """The chosen fresh-weight rows, then one row per ``NAME=PATH`` (or bare ``PATH``) trained ``ra`` checkpoint."""
+def world_models(names: list[str], checkpoints: dict[str, Path]) -> dict[str, dict[str, Any]]:
+    """The chosen fresh-weight rows, then one row per named trained ``ra`` checkpoint."""
     models = {name: WORLD_MODELS[name] for name in names}
-    for item in checkpoints:
-        name, _, path = item.rpartition("=")
-        if not Path(path).is_file():
+    for name, path in checkpoints.items():
+        if not path.is_file():
             raise SystemExit(f"checkpoint not found: {path}")
-        models[name or "ra (trained)"] = {"kind": "ra", "checkpoint": path}
+        models[name] = {"kind": "ra", "checkpoint": str(path)}
     return models
 
 
@@ -205,7 +204,11 @@ def main() -> None:
     torch.set_num_threads(args.threads)
 
     load = os.getloadavg()[0]
-    table = run(world_models(args.models, args.checkpoint), args.budgets, args.repeats, args.device)
+    try:
+        checkpoints = named_paths(args.checkpoint, "--checkpoint", bare_name="ra (trained)")
+    except ValueError as error:
+        parser.error(str(error))
+    table = run(world_models(args.models, checkpoints), args.budgets, args.repeats, args.device)
     head = header(
         "Planning step breakdown (P_r, world model, cost, planner)",
         f"load average {load:.1f} before, {os.getloadavg()[0]:.1f} after",

@@ -34,6 +34,8 @@ from typing import Callable
 
 import torch
 
+from _sections import named_paths
+
 from rac_core.protocols import Observation, RobotRollout, RobotState
 from rac_core.world_models.checkpoints import load_checkpoint
 from rac_core.world_models.learned import LearnedWorldModel
@@ -41,24 +43,6 @@ from rac_core.world_models.svg import SVG, SVGOptions, make_spec
 
 W, H, A = 64, 48, 2
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
-
-
-def timed(fn: Callable[[], object], repeats: int, device: torch.device) -> float:
-    """Median seconds of ``fn`` over ``repeats`` runs after one warm-up run."""
-
-    def sync() -> None:
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
-
-    fn()
-    sync()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        sync()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
 
 
 def preset_network(preset: str) -> SVG:
@@ -105,7 +89,7 @@ def train_step_seconds(
     network: SVG, device: torch.device, batch: int, steps: int, repeats: int, each_step: Callable[[], None] | None = None
 ) -> float:
     """Median seconds of :func:`train_step`."""
-    return timed(train_step(network, device, batch, steps, each_step), repeats, device)
+    return timed_alternating([train_step(network, device, batch, steps, each_step)], [repeats], device)[0]
 
 
 def planning_rollout(network: SVG, device: torch.device, candidates: int, horizon: int) -> Callable[[], object]:
@@ -153,16 +137,21 @@ def bare_forward(network: SVG, device: torch.device, candidates: int, horizon: i
 def timed_alternating(calls: list[Callable[[], object]], repeats: list[int], device: torch.device) -> list[float]:
     """Median seconds of each call, its ``repeats`` timed runs taken in turns with the others' (after one
     warm-up each), so that a load change on a shared machine falls on every call alike."""
+
+    def sync() -> None:
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+
     for call in calls:
         call()
+    sync()
     times: list[list[float]] = [[] for _ in calls]
     for round_ in range(max(repeats)):
         for i, call in enumerate(calls):
             if round_ < repeats[i]:
                 start = time.perf_counter()
                 call()
-                if device.type == "cuda":
-                    torch.cuda.synchronize(device)
+                sync()
                 times[i].append(time.perf_counter() - start)
     return [statistics.median(t) for t in times]
 
@@ -200,11 +189,11 @@ def main() -> None:
     parser.add_argument("--append", action="store_true", help=f"append the table to {RESULTS}")
     args = parser.parse_args()
     networks = {preset: preset_network(preset) for preset in args.presets}
-    for item in args.checkpoint:
-        name, sep, path = item.partition("=")
-        if not sep or not name:
-            raise SystemExit(f"--checkpoint wants NAME=PATH, got {item!r}")
-        networks[name] = checkpoint_network(Path(path))
+    try:
+        checkpoints = named_paths(args.checkpoint, "--checkpoint")
+    except ValueError as error:
+        parser.error(str(error))
+    networks.update({name: checkpoint_network(path) for name, path in checkpoints.items()})
     if not networks:
         raise SystemExit("nothing to time: give --presets or --checkpoint")
     runs = [(torch.device("cpu"), threads) for threads in args.threads]

@@ -31,7 +31,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 import torch
-from _sections import emit, header
+from _sections import emit, header, named_paths
 
 from rac_core.build import build, build_task
 from rac_core.camera import Camera
@@ -104,12 +104,10 @@ def main() -> None:
     parser.add_argument("--append", type=Path, help="append the section to this markdown file")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    folders = {}
-    for item in args.run:
-        name, sep, folder = item.partition("=")
-        if not sep:
-            parser.error(f"--run must be NAME=FOLDER, got {item!r}")
-        folders[name] = Path(folder)
+    try:
+        folders = named_paths(args.run, "--run")
+    except ValueError as error:
+        parser.error(str(error))
     results = classify(args.config, folders)
     lines = ["| run | episodes | " + " | ".join(CLASSES) + " |", "|---|---|" + "---|" * len(CLASSES)]
     for name, classes in results.items():

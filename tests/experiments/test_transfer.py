@@ -23,6 +23,15 @@ TINY = {
 }
 
 
+def rerun_demo(config: Path, runs: Path) -> tuple[Path, dict, dict[str, bool]]:
+    """Run ``rac demo`` again: the newest report's folder, its results and whether each stage was reused."""
+    result = CliRunner().invoke(app, ["demo", "--config", str(config), "--runs", str(runs)])
+    assert result.exit_code == 0, result.output
+    latest = max((p for p in runs.iterdir() if p.is_dir() and p.name != "stages"), key=lambda p: p.name)
+    results = json.loads((latest / "results.json").read_text())
+    return latest, results, {stage["stage"]: stage["reused"] for stage in results["stages"]}
+
+
 def test_demo_runs_end_to_end_and_a_rerun_reuses_every_stage(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     config = tmp_path / "tiny.yaml"
     config.write_text(yaml.safe_dump(TINY))
@@ -44,22 +53,15 @@ def test_demo_runs_end_to_end_and_a_rerun_reuses_every_stage(tmp_path: Path, mon
     for link in re.findall(r"\]\((assets/[^)]+)\)", md):
         assert (report / link).is_file(), link
 
-    second = CliRunner().invoke(app, ["demo", "--config", str(config), "--runs", str(runs)])
-    assert second.exit_code == 0, second.output
-    newest = max((p for p in runs.iterdir() if p.is_dir() and p.name != "stages"), key=lambda p: p.name)
+    newest, _, reused = rerun_demo(config, runs)
     assert newest != report
-    stages = json.loads((newest / "results.json").read_text())["stages"]
-    assert stages and all(stage["reused"] for stage in stages)
+    assert reused and all(reused.values())
 
     # Fresh instances and a robot-aware training option: the data and the VF+State model are
     # reused, the RA model is trained again, and the episodes start at the new instance seed.
     config.write_text(yaml.safe_dump({**TINY, "train": {**TINY["train"], "extra": {"inpaint_hidden": True}},
                                       "control": {**TINY["control"], "instance_seed": 7}}))
-    third = CliRunner().invoke(app, ["demo", "--config", str(config), "--runs", str(runs)])
-    assert third.exit_code == 0, third.output
-    latest = max((p for p in runs.iterdir() if p.is_dir() and p.name != "stages"), key=lambda p: p.name)
-    results = json.loads((latest / "results.json").read_text())
-    reused = {stage["stage"]: stage["reused"] for stage in results["stages"]}
+    latest, results, reused = rerun_demo(config, runs)
     assert reused["train-vf_state@so101"] and not reused["train-ra@so101"]
     assert all(reused[name] for name in reused if name.startswith("collect-"))
     assert not reused["control-franka-ra-ra"] and not reused["control-franka-vf_state-pixel"]
@@ -70,11 +72,7 @@ def test_demo_runs_end_to_end_and_a_rerun_reuses_every_stage(tmp_path: Path, mon
 
     # A preset whose sizes change (a new release of `cpu`) trains every model anew on the same data.
     monkeypatch.setitem(PRESETS, "cpu", {**PRESETS["cpu"], "g_dim": PRESETS["cpu"]["g_dim"] + 8})
-    fourth = CliRunner().invoke(app, ["demo", "--config", str(config), "--runs", str(runs)])
-    assert fourth.exit_code == 0, fourth.output
-    latest = max((p for p in runs.iterdir() if p.is_dir() and p.name != "stages"), key=lambda p: p.name)
-    results = json.loads((latest / "results.json").read_text())
-    reused = {stage["stage"]: stage["reused"] for stage in results["stages"]}
+    _, results, reused = rerun_demo(config, runs)
     assert not reused["train-vf_state@so101"] and not reused["train-ra@so101"]
     assert all(reused[name] for name in reused if name.startswith("collect-"))
     assert load_checkpoint(results["models"]["RA"]).spec.g_dim == PRESETS["cpu"]["g_dim"]

@@ -393,9 +393,12 @@ def _named(values: list[str], what: str) -> dict[str, Path]:
     return named
 
 
-def _models_and_datasets(model: list[str], data: list[str], split: str, device: str, sample: bool) -> tuple[dict[str, Any], dict[str, Any]]:
+def _models_and_datasets(
+    model: list[str], data: list[str], split: str, device: str, sample: bool, memory: bool = False
+) -> tuple[dict[str, Any], dict[str, Any]]:
     """The ``--model NAME=CHECKPOINT`` world models and the ``--data NAME=DIR`` datasets windowed to
-    the models' (shared) prediction length and action size."""
+    the models' (shared) prediction length and action size; with ``memory`` every robot-aware model
+    gets a second row ``NAME+memory`` that fills uncovered pixels from the episode's world memory."""
     from rac_core.data import SequenceDataset
     from rac_core.training import load_checkpoint
     from rac_core.world_models.learned import LearnedWorldModel
@@ -406,12 +409,20 @@ def _models_and_datasets(model: list[str], data: list[str], split: str, device: 
     if len(shapes) != 1:
         raise ValueError(f"the models were trained on different (n_future, action_dim): {sorted(shapes)}")
     ((n_future, action_dim),) = shapes
-    models: dict[str, Any] = {name: LearnedWorldModel.from_checkpoint(path, device=device, sample=sample) for name, path in checkpoints.items()}
+    models: dict[str, Any] = {}
+    for name, path in checkpoints.items():
+        models[name] = LearnedWorldModel.from_checkpoint(path, device=device, sample=sample)
+        if memory and models[name].spec.robot_aware:
+            models[f"{name}+memory"] = LearnedWorldModel.from_checkpoint(path, device=device, sample=sample, world_memory=True)
     datasets: dict[str, Any] = {
-        name: SequenceDataset(path, n_past=1, n_future=n_future, action_dims=action_dim, split=split)
+        name: SequenceDataset(path, n_past=1, n_future=n_future, action_dims=action_dim, split=split, world_memory=memory)
         for name, path in _named(data, "--data").items()
     }
     return models, datasets
+
+
+MEMORY_HELP = "Also score each robot-aware model filling uncovered pixels from the episode's world memory (row NAME+memory)."
+
 
 
 @evaluate_app.command("prediction")
@@ -422,13 +433,14 @@ def evaluate_prediction_command(
     samples: int = typer.Option(3, min=1, help="Best of K sampled futures (1: prior mean)."),
     split: str = typer.Option("all", help="Dataset split: all, train or val."),
     max_sequences: int | None = typer.Option(None, min=1, help="Score at most this many sequences per dataset."),
+    memory: bool = typer.Option(False, "--memory", help=MEMORY_HELP),
     device: str = typer.Option("cpu"),
 ) -> None:
     """World-pixel PSNR / SSIM of models on datasets (the paper's Table 1), best of K samples."""
     _use_threads()
     from rac_core.eval.prediction import evaluate_prediction
 
-    models, datasets = _models_and_datasets(model, data, split, device, sample=samples > 1)
+    models, datasets = _models_and_datasets(model, data, split, device, sample=samples > 1, memory=memory)
     results = evaluate_prediction(models, datasets, out, samples=samples, max_sequences=max_sequences, device=device)
     console.print(results.to_markdown(), soft_wrap=True)
 
@@ -444,13 +456,14 @@ def evaluate_world_pixels_command(
     ),
     split: str = typer.Option("all", help="Dataset split: all, train or val."),
     max_sequences: int | None = typer.Option(None, min=1, help="Score at most this many sequences per dataset."),
+    memory: bool = typer.Option(False, "--memory", help=MEMORY_HELP),
     device: str = typer.Option("cpu"),
 ) -> None:
     """World-pixel PSNR split by pixel set: seen at the start, disoccluded by the robot, near it, away from it."""
     _use_threads()
     from rac_core.eval.world_pixels import CopyStart, world_pixel_breakdown
 
-    models, datasets = _models_and_datasets(model, data, split, device, sample=False)
+    models, datasets = _models_and_datasets(model, data, split, device, sample=False, memory=memory)
     if mask_margin is None:
         mask_margin = max(m.spec.mask_margin for m in models.values())
     models["copy start frame"] = CopyStart()

@@ -21,6 +21,7 @@ import torch
 
 from rac_core.camera import Camera
 from rac_core.images import to_model
+from rac_core.world_memory import WorldMemory
 
 __all__ = [
     "RobotState",
@@ -88,6 +89,9 @@ class Observation:
             robot state when absent.
         sim_state: the simulator state the observation was taken in, beside it when it comes
             from rac's MuJoCo tabletop; only the ground-truth ``simulator`` world model reads it.
+        world_memory: optional :class:`~rac_core.world_memory.WorldMemory` of the V views: the
+            world last seen at each pixel in this episode's frames up to this one; the controller
+            keeps it when absent. Robot-aware world models with ``world_memory`` read it.
     """
 
     images: torch.Tensor
@@ -95,6 +99,7 @@ class Observation:
     depth: torch.Tensor | None = None
     robot_masks: torch.Tensor | None = None
     sim_state: SimState | None = None
+    world_memory: WorldMemory | None = None
 
 
 @dataclass

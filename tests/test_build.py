@@ -74,6 +74,41 @@ def test_costs_see_the_observed_start_frame_and_its_robot_mask() -> None:
     assert 0 < int(prediction.start_masks.sum()) < 48 * 64  # the robot is in view
 
 
+def test_the_controller_remembers_the_world_around_the_robot_through_an_episode() -> None:
+    from rac_core.sim.env import TabletopEnv
+    from rac_core.sim.tasks import PushTask
+    from rac_core.world_memory import WorldMemory
+
+    controller = rac_core.build(small())
+    seen = []
+    predict = controller.world_model.predict
+
+    def recording_predict(observation, actions, robot):
+        seen.append(observation.world_memory)
+        return predict(observation, actions, robot)
+
+    controller.world_model.predict = recording_predict
+    env = TabletopEnv(controller.robot.spec)
+    task = PushTask()
+    instance = task.sample(0, controller.robot.spec.push_height)
+    goal = task.goal(env, instance)
+    observations, masks = [], []
+    observation = task.reset(env, instance).to_observation()
+    for _ in range(2):
+        step = controller.plan(observation, goal)
+        state = observation.robot_state
+        observations.append(observation.images)
+        masks.append(controller.robot.masks(state.joint_positions[None], state.gripper.reshape(1), controller.cameras)[0])
+        observation = env.step(step.action.numpy()).to_observation()
+    env.close()
+    expected = WorldMemory.from_frames(torch.stack(observations), torch.stack(masks))
+    assert seen[-1] is controller.world_memory
+    assert torch.equal(controller.world_memory.known, expected.known) and torch.equal(controller.world_memory.colours, expected.colours)
+    assert int(seen[0].known.sum()) < int(seen[-1].known.sum()) < 48 * 64  # the arm moved; its base was never seen
+    controller.reset()
+    assert controller.world_memory is None
+
+
 def test_a_binary_gripper_is_rounded_in_every_candidate_and_the_executed_action() -> None:
     from rac_core.sim.env import TabletopEnv
     from rac_core.sim.tasks import PickPlaceTask

@@ -10,6 +10,7 @@ import torch
 from rac_core.camera import Camera
 from rac_core.config import ControllerConfig
 from rac_core.protocols import ActionBounds, ContractError, Cost, Goal, Objective, Observation, Planner, RobotModel, WorldModel
+from rac_core.world_memory import WorldMemory
 
 __all__ = ["Controller", "PlanStep"]
 
@@ -38,7 +39,8 @@ class Controller:
 
     The planner only ever sees ``objective(actions [B, T, A]) -> cost [B]``; the controller builds
     that objective from the robot's analytical dynamics P_r (masks, ee states), the world model P_w
-    and the cost. With ``binary_gripper`` the gripper command (the 5th action dimension) is rounded
+    and the cost. It remembers the world seen around the robot in the episode's observations
+    (:attr:`world_memory`, cleared by :meth:`reset`) and hands it to the world model with each one. With ``binary_gripper`` the gripper command (the 5th action dimension) is rounded
     to 0 or 1 in every candidate and in the executed plan; with ``gripper_at_deadline`` it keeps
     the observed command on every action but the last one before the goal is due, and that one
     holds the hand still when it changes the command.
@@ -70,10 +72,12 @@ class Controller:
         self.config = config  # what it was built from (None when assembled by hand)
         self.binary_gripper = binary_gripper
         self.gripper_at_deadline = gripper_at_deadline
+        self.world_memory: WorldMemory | None = None  # the episode's world so far; see rac_core.world_memory
 
     def reset(self) -> None:
-        """Start a new episode (drops the planner's warm start)."""
+        """Start a new episode (drops the planner's warm start and the world memory)."""
         self.planner.reset()
+        self.world_memory = None
 
     def close(self) -> None:
         """Release what the components hold (the ``simulator`` world model's renderer); idempotent."""
@@ -100,6 +104,8 @@ class Controller:
             state = observation.robot_state
             masks = self.robot.masks(state.joint_positions[None], state.gripper.reshape(1), self.cameras)[0]
             observation = replace(observation, robot_masks=masks)
+        if observation.world_memory is None:
+            observation = replace(observation, world_memory=self._remember(observation))
         gripper = observation.robot_state.gripper
 
         @torch.no_grad()
@@ -156,6 +162,15 @@ class Controller:
     def act(self, observation: Observation, goal: Goal) -> torch.Tensor:
         """The action ``[A]`` to execute now."""
         return self.plan(observation, goal).action
+
+    def _remember(self, observation: Observation) -> WorldMemory:
+        """:attr:`world_memory` updated with the world pixels of ``observation`` (images and robot masks)."""
+        views, height, width = observation.images.shape[:3]
+        memory = self.world_memory
+        if memory is None or tuple(memory.known.shape) != (views, height, width):
+            memory = WorldMemory.empty(views, height, width)
+        self.world_memory = memory.update(observation.images, observation.robot_masks)
+        return self.world_memory
 
     def _component(self, component: str) -> str:
         kind = getattr(getattr(self.config, component, None), "kind", None)

@@ -18,6 +18,7 @@ from torch.utils.data import Dataset
 from rac_core.data.info import fingerprint
 from rac_core.data.schema import ACTION_DIM
 from rac_core.data.shards import ImageSizeError, Shard, ShardInfo, read_shard_infos
+from rac_core.world_memory import WorldMemory
 
 __all__ = ["SequenceDataset", "Split", "in_validation"]
 
@@ -51,6 +52,12 @@ class SequenceDataset(Dataset[dict[str, Any]]):
         actions  float32 [T - 1, A]         the first A = action_dims columns of (dx, dy, dz, dyaw, gripper)
         robot    str
 
+    and with ``world_memory`` the :class:`~rac_core.world_memory.WorldMemory` of the episode's frames
+    up to the window's first one::
+
+        memory_colours  float32 [3, H, W]
+        memory_known    bool    [H, W]
+
     Args:
         paths_or_dir: a folder (every ``*.h5`` below it), one shard file, or a list of them.
         n_past: conditioning frames (>= 1).
@@ -61,6 +68,8 @@ class SequenceDataset(Dataset[dict[str, Any]]):
         val_fraction: share of episodes in the validation split.
         seed: split seed.
         image_size: required (W, H); None accepts the size of the first shard (all must agree).
+        world_memory: add the episode's world memory up to each window (evaluation; it reads the
+            episode's earlier frames too).
         max_open_shards: shards each process keeps open (about 1 MB and a file descriptor each); past it
             the least recently used is closed. Reopening costs about 1.5 ms, a few times a window's read.
             None: 256, or a quarter of the process's file descriptor limit if that is lower.
@@ -84,6 +93,7 @@ class SequenceDataset(Dataset[dict[str, Any]]):
         val_fraction: float = 0.1,
         seed: int = 0,
         image_size: tuple[int, int] | None = None,
+        world_memory: bool = False,
         max_open_shards: int | None = None,
     ) -> None:
         if n_past < 1 or n_future < 0:
@@ -101,6 +111,7 @@ class SequenceDataset(Dataset[dict[str, Any]]):
         self.sequence_length = n_past + n_future
         self.action_dims = action_dims
         self.split = split
+        self.world_memory = world_memory
         self.shards: tuple[ShardInfo, ...] = tuple(read_shard_infos(paths_or_dir))
         if not self.shards:
             raise ValueError(f"{paths_or_dir}: no readable shards")
@@ -157,12 +168,15 @@ class SequenceDataset(Dataset[dict[str, Any]]):
         if not 0 <= index < len(self):
             raise IndexError(f"window {index} out of range for a dataset of {len(self)}")
         e = int(np.searchsorted(self._cum, index, side="right")) - 1
-        k = int(self._shard_of[e])
-        window = self._shard(k).read_window(
-            int(self._episode_of[e]), index - int(self._cum[e]), self.sequence_length, self._views[k], self.action_dims
-        )
+        k, episode, start = int(self._shard_of[e]), int(self._episode_of[e]), index - int(self._cum[e])
+        shard = self._shard(k)
+        window = shard.read_window(episode, start, self.sequence_length, self._views[k], self.action_dims)
         sample: dict[str, Any] = {name: torch.from_numpy(array) for name, array in window.items()}
         sample["robot"] = self._robots[k]
+        if self.world_memory:
+            seen = shard.read_window(episode, 0, start + 1, self._views[k], 1)
+            memory = WorldMemory.from_frames(torch.from_numpy(seen["images"])[:, None], torch.from_numpy(seen["masks"])[:, None])
+            sample["memory_colours"], sample["memory_known"] = memory.colours[0], memory.known[0]
         return sample
 
     def _shard(self, k: int) -> Shard:

@@ -35,7 +35,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Subset
 
 from rac_core.eval.metrics import psnr
-from rac_core.eval.prediction import SequencePredictor
+from rac_core.eval.prediction import SequencePredictor, world_memory_for
 from rac_core.images import grow_masks, to_model
 from rac_core.io import atomic_write_text
 
@@ -184,7 +184,9 @@ def world_pixel_breakdown(
             for s, keep in sets.items():
                 shares[s].append(keep.float().mean((-2, -1)).mean(1))
             for name, model in models.items():
-                frames = model.predict_sequences(images[:, 0], actions, masks, states, sample=False).to(device).float()
+                memory = world_memory_for(model, batch, device)
+                extra = {} if memory is None else {"memory": memory}
+                frames = model.predict_sequences(images[:, 0], actions, masks, states, sample=False, **extra).to(device).float()
                 error = (frames - images[:, 1:]).square().sum(2)  # [N, T, H, W]
                 for s, keep in sets.items():
                     values[name][s].append(psnr(frames, images[:, 1:], ~keep).nanmean(1))

@@ -56,9 +56,15 @@ class LearnedWorldConfig(ComponentConfig, SVGOptions):
 
 
 class RAWorldConfig(LearnedWorldConfig):
-    """``ra``: robot-aware world model (masked RGB + masks + states in, world-pixel loss)."""
+    """``ra``: robot-aware world model (masked RGB + masks + states in, world-pixel loss).
+
+    Attributes:
+        world_memory: fill the pixels a prediction uncovers with the world last seen there in the
+            episode (``observation.world_memory``, kept by the controller), where one was seen.
+    """
 
     kind: Literal["ra"] = "ra"
+    world_memory: bool = False
 
 
 class VFWorldConfig(LearnedWorldConfig):
@@ -82,12 +88,18 @@ class LearnedWorldModel:
         action_dim: A.
         image_size: (W, H).
         sample: default for stochastic (True) or prior-mean (False) rollouts.
+        world_memory: fill uncovered pixels from ``observation.world_memory`` (robot-aware kinds).
         stochastic: always True: SVG models can draw several futures (best-of-K evaluation).
     """
 
     stochastic = True
 
-    def __init__(self, kind: str, network: SVG, *, normalise: Normaliser | None = None, sample: bool = False, seed: int = 0) -> None:
+    def __init__(
+        self, kind: str, network: SVG, *, normalise: Normaliser | None = None, sample: bool = False, seed: int = 0, world_memory: bool = False
+    ) -> None:
+        if world_memory and not network.spec.robot_aware:
+            raise ValueError(f"world_memory needs a robot-aware model; a {kind!r} model does not know which pixels the robot uncovers")
+        self.world_memory = world_memory
         self.kind = kind
         self.network = network.eval()
         self.spec: SVGSpec = network.spec
@@ -100,13 +112,20 @@ class LearnedWorldModel:
 
     @classmethod
     def from_checkpoint(
-        cls, path: str | Path, *, device: str | torch.device = "cpu", normalise: Normaliser | None = None, sample: bool = False, seed: int = 0
+        cls,
+        path: str | Path,
+        *,
+        device: str | torch.device = "cpu",
+        normalise: Normaliser | None = None,
+        sample: bool = False,
+        seed: int = 0,
+        world_memory: bool = False,
     ) -> "LearnedWorldModel":
         """Load a checkpoint written by :func:`rac_core.training.train`."""
         checkpoint = load_checkpoint(path)
         network = SVG(checkpoint.spec)
         network.load_state_dict(checkpoint.model)
-        return cls(checkpoint.kind, network.to(device), normalise=normalise, sample=sample, seed=seed)
+        return cls(checkpoint.kind, network.to(device), normalise=normalise, sample=sample, seed=seed, world_memory=world_memory)
 
     def current_state(self, state: RobotState) -> torch.Tensor:
         """Normalised state [5] of the observed robot (see the module docstring)."""
@@ -153,12 +172,26 @@ class LearnedWorldModel:
                 states,
                 sample=self.sample,
                 generator=self._generator,
+                memory=self._memory(observation, batch),
             )
         frames = frames.unflatten(0, (batch, views)).transpose(1, 2)  # [B, T, V, 3, H, W]
         if self.spec.mask_margin:
             # The pixels the network counts as robot are zeroed in the frames: costs must skip them too.
             robot = replace(robot, masks=self.network.robot_masks(robot.masks))
         return Prediction.starting_at(observation, frames, robot)
+
+    def _memory(self, observation: Observation, batch: int) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """The observation's world memory in the rows of the images ([1 or B*V, 3, H, W], [1 or B*V, H, W]), if used."""
+        memory = observation.world_memory
+        if not self.world_memory or memory is None:
+            return None
+        views = observation.images.shape[0]
+        if memory.views != views:
+            raise ValueError(f"observation.world_memory holds {memory.views} view(s) but the observation has {views}")
+        colours, known = memory.colours.to(self._device), memory.known.to(self._device)
+        if views > 1:  # row b * V + v, like the start frames
+            colours, known = colours.repeat(batch, 1, 1, 1), known.repeat(batch, 1, 1)
+        return colours, known
 
     def _masks(self, observation: Observation, robot: RobotRollout, batch: int, steps: int, views: int) -> torch.Tensor:
         """Current + future masks in the rows of the images: [B*V, T+1, H, W] bool."""
@@ -185,6 +218,7 @@ class LearnedWorldModel:
         *,
         sample: bool,
         generator: torch.Generator | None = None,
+        memory: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> torch.Tensor:
         """Roll out N sequences with their own start frames (evaluation on recorded data).
 
@@ -195,6 +229,8 @@ class LearnedWorldModel:
             states: [N, T+1, 5] recorded normalised states.
             sample: draw z from the prior instead of taking its mean.
             generator: noise source (defaults to the model's own).
+            memory: (colours [N, 3, H, W], known [N, H, W]) of the episode up to each start frame;
+                used only when the model was made with ``world_memory``.
 
         Returns:
             [N, T, 3, H, W] on the model's device.
@@ -208,6 +244,7 @@ class LearnedWorldModel:
                 states.to(device, torch.float32) if self.spec.state_dim else None,
                 sample=sample,
                 generator=self._generator if generator is None else generator,
+                memory=tuple(m.to(device) for m in memory) if self.world_memory and memory is not None else None,
             )
 
 
@@ -230,7 +267,8 @@ def build_learned_world_model(config: LearnedWorldConfig, context: BuildContext)
         network.load_state_dict(checkpoint.model)
     robot = context.robot
     normalise = robot.normalise if robot is not None else None  # RobotModel.normalise: the state convention of P_r
-    return LearnedWorldModel(config.kind, network.to(context.device), normalise=normalise, sample=config.sample, seed=context.seed)
+    memory = getattr(config, "world_memory", False)  # a field of the ra kind only
+    return LearnedWorldModel(config.kind, network.to(context.device), normalise=normalise, sample=config.sample, seed=context.seed, world_memory=memory)
 
 
 def _checked_spec(config: LearnedWorldConfig, kind: str, found: SVGSpec, image_size: tuple[int, int]) -> SVGSpec:

@@ -610,6 +610,7 @@ class SVG(nn.Module):
         states: torch.Tensor | None = None,
         sample: bool = False,
         generator: torch.Generator | None = None,
+        memory: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> torch.Tensor:
         """Predict T frames from one start frame per row (the paper's Test algorithm), z from the prior.
 
@@ -624,6 +625,10 @@ class SVG(nn.Module):
             states: [N, T+1, S]: the start state, then the T future states.
             sample: draw z from the prior; False uses the prior mean (deterministic).
             generator: source of the prior noise when sampling.
+            memory: robot-aware models only: (colours [N or 1, 3, H, W], known [N or 1, H, W] bool),
+                the world last seen at each pixel (:class:`rac_core.world_memory.WorldMemory`).
+                A pixel that is robot in one step's input and world in its prediction takes the
+                remembered colour where one is known, instead of the decoder's guess.
 
         Returns:
             [N, T, 3, H, W] predicted frames; robot-aware models zero each frame's future robot pixels
@@ -636,6 +641,7 @@ class SVG(nn.Module):
         if self.spec.robot_aware:
             mask, keep = self._fold_masks(self.robot_masks(masks), start.dtype)
             frame = self._mask_robot(frame, keep[:, 0])
+        remembered = self._fold_memory(memory, start.dtype)
         predictions = []
         s_pred = s_prior = None
         for t in range(steps):
@@ -650,5 +656,21 @@ class SVG(nn.Module):
                 z = mu_p
             h, s_pred = self.predictor(torch.cat([g, cond, z], 1), s_pred)
             frame = self._decode(h, skips, frame, *self._keep_pair(keep, t))
+            if remembered is not None:
+                colours, known = remembered
+                uncovered = (mask[:, t] * keep[:, t + 1] * known).unsqueeze(1)  # [N, 1, k, H', W']
+                frame = torch.lerp(frame.unflatten(1, (3, -1)), colours, uncovered).flatten(1, 2)
             predictions.append(frame)
         return self._unfold(torch.stack(predictions, 1))
+
+    def _fold_memory(self, memory: tuple[torch.Tensor, torch.Tensor] | None, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """(colours [N, 3, H, W], known [N, H, W]) -> working layout ([N, 3, k, H', W'], [N, k, H', W']) float."""
+        if memory is None:
+            return None
+        if not self.spec.robot_aware:
+            raise ValueError("a world memory needs a robot-aware model: only it knows which pixels the robot uncovers")
+        colours, known = memory
+        width, height = self.spec.image_size
+        if colours.ndim != 4 or tuple(colours.shape[1:]) != (3, height, width) or tuple(known.shape) != (colours.shape[0], height, width):
+            raise ValueError(f"memory must be colours [N, 3, {height}, {width}] and known [N, {height}, {width}], got {tuple(colours.shape)} and {tuple(known.shape)}")
+        return self._fold(colours.to(dtype)).unflatten(1, (3, -1)), self._fold(known[:, None].to(dtype))

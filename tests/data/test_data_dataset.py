@@ -20,6 +20,7 @@ from rac_core.data import (
     SyntheticEpisodes,
     in_validation,
 )
+from rac_core.world_memory import WorldMemory
 
 
 def test_samples_are_windows_of_the_episodes(write_shard, small, tmp_path: Path) -> None:
@@ -41,6 +42,17 @@ def test_samples_are_windows_of_the_episodes(write_shard, small, tmp_path: Path)
     assert sample["robot"] == "synthetic"
     with pytest.raises(IndexError):
         ds[len(ds)]
+
+
+def test_world_memory_samples_remember_the_episode_up_to_the_window(write_shard, small, tmp_path: Path) -> None:
+    write_shard("s.h5", [10, 11, 12])
+    ds = SequenceDataset(tmp_path, n_past=1, n_future=2, view="side", action_dims=2, split="all", world_memory=True)
+    sample = ds[5]  # episode 1 (seed 11), frames 1..3
+    ep = small(11)
+    expected = WorldMemory.from_frames(torch.from_numpy(ep.images[:2, 1:2]), torch.from_numpy(ep.masks[:2, 1:2]))
+    assert sample["memory_colours"].dtype == torch.float32 and sample["memory_known"].dtype == torch.bool
+    assert torch.equal(sample["memory_colours"], expected.colours[0]) and torch.equal(sample["memory_known"], expected.known[0])
+    assert "memory_colours" not in SequenceDataset(tmp_path, n_future=2, view="side", action_dims=2, split="all")[5]
 
 
 def test_defaults_match_the_paper_setup(tmp_path: Path) -> None:

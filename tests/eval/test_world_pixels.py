@@ -11,6 +11,8 @@ from torch.utils.data import Dataset
 
 from rac_core.eval.metrics import PSNR_CAP_DB
 from rac_core.eval.world_pixels import PIXEL_SETS, CopyStart, pixel_sets, world_pixel_breakdown
+from rac_core.world_models.learned import LearnedWorldModel
+from rac_core.world_models.svg import SVG, SVGOptions, make_spec
 
 H, W, T = 12, 16, 3
 
@@ -60,6 +62,36 @@ def test_copying_the_start_frame_is_exact_where_the_world_was_seen() -> None:
     share = results.share["slide"]
     assert math.isclose(share["seen"] + share["disoccluded"], share["world"], rel_tol=1e-6)
     assert math.isclose(share["world"], 1.0 - 32 / (H * W), rel_tol=1e-6)
+
+
+class RememberedSlidingRobot(SlidingRobot):
+    """:class:`SlidingRobot` whose samples carry a memory that saw the whole world behind the robot."""
+
+    def __init__(self, size: int = 3) -> None:
+        super().__init__(size)
+        world = torch.randint(0, 200, (size, H, W, 3), generator=torch.Generator().manual_seed(0), dtype=torch.uint8)
+        assert torch.equal(world[~self.masks[:, 0]], self.images[:, 0][~self.masks[:, 0]])  # the same still world
+        self.world = world.permute(0, 3, 1, 2).float() / 255
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        sample = super().__getitem__(i)
+        sample["memory_colours"], sample["memory_known"] = self.world[i], torch.ones(H, W, dtype=torch.bool)
+        return sample
+
+
+def test_a_model_with_world_memory_fills_what_the_robot_uncovers() -> None:
+    torch.manual_seed(0)
+    options = SVGOptions(channels=(4, 8, 8), g_dim=8, z_dim=2, predictor_dim=8, latent_dim=4, space_to_depth=False)
+    network = SVG(make_spec("ra", options, (W, H), 2))
+    with torch.no_grad():  # alpha shut: every pixel copies the previous frame, as a still world needs
+        network.decoder.out.weight.zero_()
+        network.decoder.out.bias[3:] = -30.0
+    models = {"RA": LearnedWorldModel("ra", network), "RA+memory": LearnedWorldModel("ra", network, world_memory=True)}
+    scores = world_pixel_breakdown(models, {"slide": RememberedSlidingRobot()}, margin=1).psnr
+    assert scores["RA"]["slide"]["disoccluded"] < 15.0  # black where the robot stood
+    assert scores["RA+memory"]["slide"]["disoccluded"] > 45.0 and scores["RA+memory"]["slide"]["world"] > 45.0
+    with pytest.raises(ValueError, match="world_memory=True"):
+        world_pixel_breakdown({"RA+memory": models["RA+memory"]}, {"slide": SlidingRobot()})
 
 
 def test_a_mask_margin_scores_every_row_on_the_grown_masks_world() -> None:

@@ -1,9 +1,11 @@
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 import torch
+from pydantic import ValidationError
 
 from rac_core.build import BuildError, build_component
 from rac_core.config import CameraConfig
@@ -12,6 +14,7 @@ from rac_core.protocols import Observation, RobotRollout, RobotState, WorldModel
 from rac_core.registry import BuildContext
 from rac_core.world_models.checkpoints import Checkpoint, library_versions, save_checkpoint
 from rac_core.world_models.learned import LearnedWorldModel, RAWorldConfig, VFStateWorldConfig, VFWorldConfig
+from rac_core.world_memory import WorldMemory
 from rac_core.world_models.svg import SVG, SVGOptions, make_spec
 
 TINY = dict(channels=(4, 8, 8), g_dim=8, z_dim=2, predictor_dim=8, latent_dim=4)
@@ -156,3 +159,27 @@ def test_checkpoint_of_another_kind_is_refused(tmp_path: Path) -> None:
     write_checkpoint(tmp_path / "vf.pt", kind="vf")
     with pytest.raises(BuildError, match="holds a 'vf' world model, but the config asks for kind 'ra'"):
         build(RAWorldConfig(checkpoint=tmp_path / "vf.pt"))
+
+
+def test_world_memory_reaches_the_backbone_for_every_view_and_is_off_by_default() -> None:
+    observation, actions, rollout = scene()
+    g = torch.Generator().manual_seed(9)
+    memory = WorldMemory(torch.rand(2, 3, H, W, generator=g), torch.ones(2, H, W, dtype=torch.bool))
+    remembered = replace(observation, world_memory=memory)
+    plain = build(RAWorldConfig(**TINY)).predict(observation, actions, rollout).images
+    assert torch.equal(build(RAWorldConfig(**TINY)).predict(remembered, actions, rollout).images, plain)  # off: ignored
+    filled = build(RAWorldConfig(**TINY, world_memory=True)).predict(remembered, actions, rollout).images
+    uncovered = observation.robot_masks[None] & ~rollout.masks[:, 0]  # [B, V, H, W]
+    got, expected = filled[:, 0].permute(0, 1, 3, 4, 2), memory.colours.permute(0, 2, 3, 1).expand(5, -1, -1, -1, -1)
+    assert bool(uncovered.any()) and torch.allclose(got[uncovered], expected[uncovered])
+    assert torch.equal(got[~uncovered], plain[:, 0].permute(0, 1, 3, 4, 2)[~uncovered])
+    with pytest.raises(ValueError, match="holds 1 view"):
+        build(RAWorldConfig(**TINY, world_memory=True)).predict(replace(remembered, world_memory=WorldMemory.empty(1, H, W)), actions, rollout)
+
+
+def test_world_memory_is_a_field_of_the_robot_aware_kind_only() -> None:
+    with pytest.raises(ValidationError, match="world_memory"):
+        VFStateWorldConfig(**TINY, world_memory=True)
+    network = SVG(make_spec("vf", SVGOptions(**TINY), (W, H), 2))
+    with pytest.raises(ValueError, match="robot-aware"):
+        LearnedWorldModel("vf", network, world_memory=True)

@@ -235,3 +235,39 @@ def test_cpu_preset_is_small_and_paper_preset_matches_the_paper() -> None:
     assert PRESETS["paper"]["g_dim"] == 256 and PRESETS["paper"]["z_dim"] == 64
     overridden = SVGOptions(preset="paper", z_dim=32).sizes()
     assert overridden["z_dim"] == 32 and overridden["g_dim"] == 256
+
+
+@pytest.mark.parametrize("space_to_depth", [False, True])
+def test_world_memory_fills_the_pixels_a_prediction_uncovers(space_to_depth: bool) -> None:
+    """Pixels robot in a step's input and world in its prediction take the remembered colour where
+    one is known; every other pixel is the plain rollout's."""
+    images, actions, masks, states = inputs()
+    torch.manual_seed(0)
+    options = SVGOptions(channels=(4, 8, 8), g_dim=8, z_dim=2, predictor_dim=8, latent_dim=4, space_to_depth=space_to_depth)
+    model = SVG(make_spec("ra", options, (W, H), 2)).eval()
+    colours = torch.rand(N, 3, H, W, generator=torch.Generator().manual_seed(5))
+    known = torch.ones(N, H, W, dtype=torch.bool)
+    known[:, :, :7] = False  # the left part of the first step's uncovered strip was never seen
+    with torch.no_grad():
+        plain = model.rollout(images[:, 0], actions, masks, states)
+        filled = model.rollout(images[:, 0], actions, masks, states, memory=(colours, known))
+    uncovered = masks[:, 0] & ~masks[:, 1]
+    first, expected = filled[:, 0].permute(0, 2, 3, 1), colours.permute(0, 2, 3, 1)
+    assert torch.allclose(first[uncovered & known], expected[uncovered & known])
+    assert torch.equal(first[~(uncovered & known)], plain[:, 0].permute(0, 2, 3, 1)[~(uncovered & known)])
+    assert bool((uncovered & known).any()) and bool((uncovered & ~known).any())
+    later = masks[:, 1] & ~masks[:, 2] & known
+    assert torch.allclose(filled[:, 1].permute(0, 2, 3, 1)[later], expected[later])
+    with torch.no_grad():  # a memory of one row is broadcast over the batch
+        one = model.rollout(images[:, 0], actions, masks, states, memory=(colours[:1].expand(N, -1, -1, -1), known[:1].expand(N, -1, -1)))
+        broadcast = model.rollout(images[:, 0], actions, masks, states, memory=(colours[:1], known[:1]))
+    assert torch.allclose(one, broadcast)
+
+
+def test_world_memory_needs_a_robot_aware_model_and_its_image_size() -> None:
+    images, actions, masks, states = inputs()
+    memory = (torch.zeros(N, 3, H, W), torch.zeros(N, H, W, dtype=torch.bool))
+    with pytest.raises(ValueError, match="robot-aware"):
+        network("vf_state").rollout(images[:, 0], actions, None, states, memory=memory)
+    with pytest.raises(ValueError, match=r"colours \[N, 3, 48, 64\]"):
+        network("ra").rollout(images[:, 0], actions, masks, states, memory=(memory[0][..., :32], memory[1]))

@@ -5,7 +5,8 @@ that parks the hand over the object, or over the spot where the goal wants it, h
 pixels that disagree with the goal and so looks cheap. Assuming the world under the robot stays as
 it was last seen (object permanence) removes that minimum without looking at robot pixels: each
 hidden pixel takes its value from the latest earlier frame in which it was visible, the observed
-start frame included, and only pixels never seen stay excluded.
+start frame included and, with the episode's world memory, the observations before it; only
+pixels never seen stay excluded.
 """
 
 from __future__ import annotations
@@ -25,9 +26,10 @@ def fill_hidden_pixels(prediction: Prediction) -> Prediction:
     Needs ``prediction.start_images [V, 3, H, W]`` and ``prediction.start_masks [V, H, W]`` (the
     observed frame and its robot mask, set by world models with :meth:`Prediction.starting_at`). Returns a
     prediction whose ``images [B, T, V, 3, H, W]`` hold, at each pixel the robot hides at step t,
-    the value of the latest visible step before t (or of the start frame), and whose
-    ``robot.masks [B, T, V, H, W]`` mark only the pixels not visible at any step up to t nor at the
-    start. Filling a filled prediction changes nothing.
+    the value of the latest visible step before t (or of the start frame, or, where the robot hid
+    it there too, of ``prediction.start_memory`` when given), and whose ``robot.masks [B, T, V, H, W]``
+    mark only the pixels not visible at any step up to t, nor at the start, nor in the memory.
+    Filling a filled prediction changes nothing.
 
     Raises:
         ValueError: the start frame or its mask is missing or does not match the prediction.
@@ -48,8 +50,16 @@ def fill_hidden_pixels(prediction: Prediction) -> Prediction:
         raise ValueError(
             f"Prediction.start_masks has shape {tuple(start_masks.shape)}, expected [V, H, W] = {list(masks.shape[2:])}"
         )
-    seen = start.to(images.device, images.dtype).expand(images.shape[0], *start.shape)  # [B, V, 3, H, W]
-    unseen = start_masks.to(masks.device).bool().expand(masks.shape[0], *start_masks.shape)  # [B, V, H, W]
+    start, start_masks = start.to(images.device, images.dtype), start_masks.to(masks.device).bool()
+    memory = prediction.start_memory
+    if memory is not None:
+        if tuple(memory.known.shape) != tuple(start_masks.shape):
+            raise ValueError(f"Prediction.start_memory holds [V, H, W] = {list(memory.known.shape)}, expected {list(start_masks.shape)}")
+        remembered = start_masks & memory.known.to(start_masks.device)
+        start = torch.where(remembered.unsqueeze(1), memory.colours.to(start), start)
+        start_masks = start_masks & ~remembered
+    seen = start.expand(images.shape[0], *start.shape)  # [B, V, 3, H, W]
+    unseen = start_masks.expand(masks.shape[0], *start_masks.shape)  # [B, V, H, W]
     filled, never_seen = [], []
     for t in range(images.shape[1]):
         hidden = masks[:, t].bool()

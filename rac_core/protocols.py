@@ -151,21 +151,29 @@ class Prediction:
             :func:`rac_core.occlusion.fill_hidden_pixels`); world models set them with
             :meth:`starting_at`.
         start_masks: optional [V, H, W] bool robot pixels of ``start_images``.
+        start_memory: optional world memory of the V views up to the start frame
+            (``observation.world_memory``): what the camera saw earlier of the pixels the robot
+            hides in ``start_images``.
     """
 
     images: torch.Tensor
     robot: RobotRollout
     start_images: torch.Tensor | None = None
     start_masks: torch.Tensor | None = None
+    start_memory: WorldMemory | None = None
 
     @classmethod
     def starting_at(cls, observation: Observation, images: torch.Tensor, robot: RobotRollout) -> "Prediction":
         """The prediction ``images [B, T, V, 3, H, W]`` of a rollout from ``observation``: its
-        images in model space as ``start_images`` and its ``robot_masks`` (None when it has none)
-        as ``start_masks``, on the device of ``images``."""
-        start = to_model(observation.images, images.dtype).to(images.device)
-        masks = None if observation.robot_masks is None else observation.robot_masks.bool().to(images.device)
-        return cls(images=images, robot=robot, start_images=start, start_masks=masks)
+        images in model space as ``start_images``, its ``robot_masks`` (None when it has none)
+        as ``start_masks`` and its ``world_memory`` as ``start_memory``, on the device of ``images``."""
+        device = images.device
+        start = to_model(observation.images, images.dtype).to(device)
+        masks = None if observation.robot_masks is None else observation.robot_masks.bool().to(device)
+        memory = observation.world_memory
+        if memory is not None:
+            memory = WorldMemory(memory.colours.to(device, images.dtype), memory.known.to(device))
+        return cls(images=images, robot=robot, start_images=start, start_masks=masks, start_memory=memory)
 
 
 @dataclass(frozen=True)

@@ -71,6 +71,10 @@ class WorldMemory:
     def views(self) -> int:
         return int(self.colours.shape[0])
 
+    def view(self, v: int) -> "WorldMemory":
+        """The memory of view ``v`` alone (V = 1)."""
+        return WorldMemory(self.colours[v : v + 1], self.known[v : v + 1])
+
     def update(self, images: torch.Tensor, robot_masks: torch.Tensor, margin: int = MEMORY_MARGIN) -> "WorldMemory":
         """The memory after one more frame: ``images`` [V, H, W, 3] uint8 with ``robot_masks`` [V, H, W] bool."""
         if tuple(images.shape[:-1]) != (self.views, *self.colours.shape[2:]) or tuple(robot_masks.shape) != tuple(images.shape[:-1]):

@@ -3,6 +3,7 @@ import torch
 
 from rac_core.occlusion import fill_hidden_pixels
 from rac_core.testing.costs import make_prediction
+from rac_core.world_memory import WorldMemory
 
 
 def _one_pixel_prediction(values, hidden, start_value=0.5, start_hidden=False):
@@ -31,6 +32,19 @@ def test_only_never_seen_pixels_stay_masked():
     filled = fill_hidden_pixels(_one_pixel_prediction([0.1, 0.2, 0.3], [True, False, True], start_hidden=True))
     assert filled.robot.masks[0, :, 0, 0, 0].tolist() == [True, False, False]
     assert filled.images[0, 2, 0, 0, 0, 0].item() == pytest.approx(0.2)
+
+
+def test_the_world_memory_fills_what_the_start_frame_hid():
+    prediction = _one_pixel_prediction([0.1, 0.2, 0.3], [True, True, False], start_value=0.9, start_hidden=True)
+    prediction.start_memory = WorldMemory(torch.full((1, 3, 1, 1), 0.25), torch.tensor([[[True]]]))
+    filled = fill_hidden_pixels(prediction)
+    assert filled.images[0, :, 0, 0, 0, 0].tolist() == pytest.approx([0.25, 0.25, 0.3])
+    assert not filled.robot.masks.any()
+    prediction.start_memory = WorldMemory.empty(1, 1, 1)  # nothing remembered: as without a memory
+    assert fill_hidden_pixels(prediction).robot.masks[0, :, 0, 0, 0].tolist() == [True, True, False]
+    prediction.start_memory = WorldMemory.empty(2, 1, 1)
+    with pytest.raises(ValueError, match="start_memory"):
+        fill_hidden_pixels(prediction)
 
 
 def test_filling_is_idempotent_and_leaves_the_input_alone():

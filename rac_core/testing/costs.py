@@ -64,6 +64,7 @@ def _candidate(prediction: Prediction, index: int) -> Prediction:
         ),
         start_images=prediction.start_images,
         start_masks=prediction.start_masks,
+        start_memory=prediction.start_memory,
     )
 
 

@@ -168,7 +168,9 @@ def test_world_memory_reaches_the_backbone_for_every_view_and_is_off_by_default(
     remembered = replace(observation, world_memory=memory)
     plain = build(RAWorldConfig(**TINY)).predict(observation, actions, rollout).images
     assert torch.equal(build(RAWorldConfig(**TINY)).predict(remembered, actions, rollout).images, plain)  # off: ignored
-    filled = build(RAWorldConfig(**TINY, world_memory=True)).predict(remembered, actions, rollout).images
+    prediction = build(RAWorldConfig(**TINY, world_memory=True)).predict(remembered, actions, rollout)
+    filled = prediction.images
+    assert torch.equal(prediction.start_memory.colours, memory.colours)  # costs that fill hidden pixels read it
     uncovered = observation.robot_masks[None] & ~rollout.masks[:, 0]  # [B, V, H, W]
     got, expected = filled[:, 0].permute(0, 1, 3, 4, 2), memory.colours.permute(0, 2, 3, 1).expand(5, -1, -1, -1, -1)
     assert bool(uncovered.any()) and torch.allclose(got[uncovered], expected[uncovered])

@@ -159,6 +159,7 @@ def _fold_steps(prediction: Prediction, steps: slice) -> Prediction:
         ),
         start_images=prediction.start_images,
         start_masks=prediction.start_masks,
+        start_memory=prediction.start_memory,
     )
 
 
@@ -171,6 +172,7 @@ def _view(prediction: Prediction, v: int) -> Prediction:
         ),
         start_images=None if prediction.start_images is None else prediction.start_images[v : v + 1],
         start_masks=None if prediction.start_masks is None else prediction.start_masks[v : v + 1],
+        start_memory=None if prediction.start_memory is None else prediction.start_memory.view(v),
     )
 
 

@@ -68,7 +68,7 @@ def run_transfer(config: TransferConfig, stages_root: Path, console: Console | N
     """Run (or reuse) every stage of ``config`` under ``stages_root`` and return the results."""
     runner = StageRunner(stages_root, console)
     evaluated = _unique([*config.source, *config.targets])
-    train_data = {robot: _collect(runner, config, robot, None, "train") for robot in _unique([*config.source, *_flat(config.mixes)])}
+    train_data = {robot: _collect(runner, config, robot, None, "train") for robot in _unique([*config.source, *(robot for mix in config.mixes for robot in mix)])}
     eval_data = {robot: _collect(runner, config, robot, None, "eval") for robot in evaluated}
     for column in config.variants:
         eval_data[column.name] = _collect(runner, config, column.robot, column, "eval")
@@ -228,18 +228,20 @@ def _finetune(runner: StageRunner, config: TransferConfig, source: Stage, shots:
 
 
 def _predict(runner: StageRunner, config: TransferConfig, models: dict[str, Stage], data: dict[str, Stage]) -> Stage:
-    settings = {"samples": config.samples, "models": list(models), "columns": list(data), "seed": config.seed}
+    memory = config.world_memory
+    settings = {"samples": config.samples, "models": list(models), "columns": list(data), "seed": config.seed, **({"world_memory": True} if memory else {})}
 
     def predict(folder: Path) -> dict:
         from rac_core.data import SequenceDataset
         from rac_core.eval.prediction import evaluate_prediction
         from rac_core.world_models.learned import LearnedWorldModel
 
-        predictors = {
-            name: LearnedWorldModel.from_checkpoint(stage.result["checkpoint"], device=config.train.device, sample=config.samples > 1)
-            for name, stage in models.items()
-        }
-        datasets = {name: SequenceDataset(stage.folder, n_past=1, n_future=5, action_dims=2, split="all") for name, stage in data.items()}
+        predictors = {}
+        for name, stage in models.items():
+            model = predictors[name] = LearnedWorldModel.from_checkpoint(stage.result["checkpoint"], device=config.train.device, sample=config.samples > 1)
+            if memory and model.spec.robot_aware:
+                predictors[f"{name}+memory"] = LearnedWorldModel(model.kind, model.network, sample=model.sample, world_memory=True)
+        datasets = {name: SequenceDataset(stage.folder, n_past=1, n_future=5, action_dims=2, split="all", world_memory=memory) for name, stage in data.items()}
         results = evaluate_prediction(predictors, datasets, folder, samples=config.samples, seed=config.seed, device=config.train.device)
         return results.to_dict()
 
@@ -279,6 +281,8 @@ def _controller(config: TransferConfig, target: str, choice: ControllerChoice, m
     world_model: dict[str, Any] = {"kind": choice.world_model, "action_dim": len(low)}
     if model is not None:
         world_model["checkpoint"] = model.result["checkpoint"]
+    if choice.world_model == "ra":
+        world_model["world_memory"] = config.world_memory
     task_field = _fields("world_model", choice.world_model).get("task")
     if task_field is not None and task_field.default != task_name:
         world_model["task"] = task_name  # a kind that simulates needs the block and platform of the episodes' scene
@@ -387,10 +391,6 @@ def _collect_grasping(runner: StageRunner, config: TransferConfig, robot: str, c
 
 def _unique(items: list[str]) -> list[str]:
     return list(dict.fromkeys(items))
-
-
-def _flat(groups: list[list[str]]) -> list[str]:
-    return [item for group in groups for item in group]
 
 
 def _fields(component: str, kind: str) -> dict[str, Any]:

@@ -397,6 +397,9 @@ class TransferConfig(_Settings):
         cyclegan: the CycleGAN baseline's translators (None: no ``cyclegan`` controller).
         control: zero-shot control (None: prediction only).
         pick_place: zero-shot pick-and-place with its own 5-D world models (None: skip).
+        world_memory: robot-aware controllers fill the pixels their predictions uncover from the
+            episode's world memory (``world_memory`` of the ``ra`` kind), and the prediction table
+            gains a ``<model>+memory`` row for each robot-aware model.
     """
 
     seed: Seed = 0
@@ -412,6 +415,7 @@ class TransferConfig(_Settings):
     cyclegan: CycleGANSettings | None = None
     control: ControlSettings | None = Field(default_factory=ControlSettings)
     pick_place: PickPlaceSettings | None = None
+    world_memory: bool = True
 
     def first_instance(self, instance_seed: int | None) -> int:
         """The first task instance of a control section whose ``instance_seed`` is this (None: ``seed``)."""

@@ -60,11 +60,12 @@ class RAWorldConfig(LearnedWorldConfig):
 
     Attributes:
         world_memory: fill the pixels a prediction uncovers with the world last seen there in the
-            episode (``observation.world_memory``, kept by the controller), where one was seen.
+            episode (``observation.world_memory``, kept by the controller), where one was seen;
+            False is the paper's model.
     """
 
     kind: Literal["ra"] = "ra"
-    world_memory: bool = False
+    world_memory: bool = True
 
 
 class VFWorldConfig(LearnedWorldConfig):

@@ -57,6 +57,12 @@ def test_demo_runs_end_to_end_and_a_rerun_reuses_every_stage(tmp_path: Path, mon
     assert newest != report
     assert reused and all(reused.values())
 
+    # The paper's RA model, without the world memory: only the prediction table and the RA episodes change.
+    config.write_text(yaml.safe_dump({**TINY, "world_memory": False}))
+    _, plain, reused = rerun_demo(config, runs)
+    assert set(plain["prediction"]["scores"]["world_psnr"]) == {"RA", "VF+State"} and "RA+memory" in results["prediction"]["scores"]["world_psnr"]
+    assert [name for name, was in reused.items() if not was] == ["predict", "control-franka-ra-ra"]
+
     # Fresh instances and a robot-aware training option: the data and the VF+State model are
     # reused, the RA model is trained again, and the episodes start at the new instance seed.
     config.write_text(yaml.safe_dump({**TINY, "train": {**TINY["train"], "extra": {"inpaint_hidden": True}},
@@ -115,13 +121,15 @@ def test_variants_mixes_and_finetuning_add_rows_columns_and_controllers(tmp_path
     results = run_transfer(config, tmp_path)
     assert set(results.models) == {"RA", "RA (so101+ur5)", "RA (+5 franka)"}
     assert list(results.prediction["sequences"]) == ["so101", "franka", "so101-blue"]
-    assert set(results.prediction["scores"]["world_psnr"]) == set(results.models)
+    # every robot-aware model is scored a second time filling uncovered pixels from the world memory
+    assert set(results.prediction["scores"]["world_psnr"]) == set(results.models) | {f"{name}+memory" for name in results.models}
     assert [row["controller"] for row in results.control] == ["RA (so101+ur5)/RA", "RA (fine-tuned)/RA"]
     stages = {stage["stage"]: stage["folder"] for stage in results.stages}
     assert "collect-ur5-train" in stages and "collect-franka-train5" in stages and "finetune-ra@so101-franka" in stages
     for stage, model in [("control-franka-ra@so101+ur5-ra", "RA (so101+ur5)"), ("control-franka-ra+ft-ra", "RA (+5 franka)")]:
         settings = json.loads((Path(stages[stage]) / "stage.json").read_text())["settings"]
         assert settings["controller"]["world_model"]["checkpoint"] == results.models[model]
+        assert settings["controller"]["world_model"]["world_memory"] is True
 
 
 @pytest.mark.parametrize(

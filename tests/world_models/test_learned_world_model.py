@@ -161,14 +161,14 @@ def test_checkpoint_of_another_kind_is_refused(tmp_path: Path) -> None:
         build(RAWorldConfig(checkpoint=tmp_path / "vf.pt"))
 
 
-def test_world_memory_reaches_the_backbone_for_every_view_and_is_off_by_default() -> None:
+def test_world_memory_reaches_the_backbone_for_every_view_and_is_on_by_default() -> None:
     observation, actions, rollout = scene()
     g = torch.Generator().manual_seed(9)
     memory = WorldMemory(torch.rand(2, 3, H, W, generator=g), torch.ones(2, H, W, dtype=torch.bool))
     remembered = replace(observation, world_memory=memory)
-    plain = build(RAWorldConfig(**TINY)).predict(observation, actions, rollout).images
-    assert torch.equal(build(RAWorldConfig(**TINY)).predict(remembered, actions, rollout).images, plain)  # off: ignored
-    prediction = build(RAWorldConfig(**TINY, world_memory=True)).predict(remembered, actions, rollout)
+    plain = build(RAWorldConfig(**TINY)).predict(observation, actions, rollout).images  # no memory given: nothing filled
+    assert torch.equal(build(RAWorldConfig(**TINY, world_memory=False)).predict(remembered, actions, rollout).images, plain)  # off: ignored
+    prediction = build(RAWorldConfig(**TINY)).predict(remembered, actions, rollout)
     filled = prediction.images
     assert torch.equal(prediction.start_memory.colours, memory.colours)  # costs that fill hidden pixels read it
     uncovered = observation.robot_masks[None] & ~rollout.masks[:, 0]  # [B, V, H, W]
@@ -176,7 +176,7 @@ def test_world_memory_reaches_the_backbone_for_every_view_and_is_off_by_default(
     assert bool(uncovered.any()) and torch.allclose(got[uncovered], expected[uncovered])
     assert torch.equal(got[~uncovered], plain[:, 0].permute(0, 1, 3, 4, 2)[~uncovered])
     with pytest.raises(ValueError, match="holds 1 view"):
-        build(RAWorldConfig(**TINY, world_memory=True)).predict(replace(remembered, world_memory=WorldMemory.empty(1, H, W)), actions, rollout)
+        build(RAWorldConfig(**TINY)).predict(replace(remembered, world_memory=WorldMemory.empty(1, H, W)), actions, rollout)
 
 
 def test_world_memory_is_a_field_of_the_robot_aware_kind_only() -> None:

@@ -424,7 +424,6 @@ def _models_and_datasets(
 MEMORY_HELP = "Also score each robot-aware model filling uncovered pixels from the episode's world memory (row NAME+memory)."
 
 
-
 @evaluate_app.command("prediction")
 def evaluate_prediction_command(
     model: list[str] = typer.Option(..., "--model", "-m", help="NAME=CHECKPOINT; repeat for each table row."),

@@ -40,10 +40,11 @@ class Controller:
     The planner only ever sees ``objective(actions [B, T, A]) -> cost [B]``; the controller builds
     that objective from the robot's analytical dynamics P_r (masks, ee states), the world model P_w
     and the cost. It remembers the world seen around the robot in the episode's observations
-    (:attr:`world_memory`, cleared by :meth:`reset`) and hands it to the world model with each one. With ``binary_gripper`` the gripper command (the 5th action dimension) is rounded
-    to 0 or 1 in every candidate and in the executed plan; with ``gripper_at_deadline`` it keeps
-    the observed command on every action but the last one before the goal is due, and that one
-    holds the hand still when it changes the command.
+    (:attr:`world_memory`, cleared by :meth:`reset`) and hands it to the world model with each one.
+    With ``binary_gripper`` the gripper command (the 5th action dimension) is rounded to 0 or 1 in
+    every candidate and in the executed plan; with ``gripper_at_deadline`` it keeps the observed
+    command on every action but the last one before the goal is due, and that one holds the hand
+    still when it changes the command.
     """
 
     def __init__(

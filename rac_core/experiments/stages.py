@@ -5,6 +5,11 @@ A stage's folder is named by its settings and the keys of the stages it reads
 model share it, and changing one setting reruns exactly the stages downstream of it. A stage
 is finished when its ``stage.json`` exists (written last, atomically); an unfinished one is
 called again in the same folder, where collection, training and control resume by themselves.
+
+A stage's result may name files in its own folder (a checkpoint). ``stage.json`` records the folder
+as it was written, and a reused stage's result names them under the folder as it is found now,
+so a store can be reached through another path (another working directory, a relative or an
+absolute ``--runs``, a moved folder).
 """
 
 from __future__ import annotations
@@ -72,7 +77,10 @@ class StageRunner:
         marker = folder / MARKER
         if marker.is_file():
             record = json.loads(marker.read_text())
-            stage = Stage(name, key, folder, True, 0.0, record.get("result"))
+            result = record.get("result")
+            if "folder" in record:
+                result = _moved(result, record["folder"], str(folder))
+            stage = Stage(name, key, folder, True, 0.0, result)
             self.console.print(Text.assemble(("✓", "green"), f" {name}: reusing {folder}"))
         else:
             self.console.rule(Text(name, style="bold"))
@@ -80,7 +88,8 @@ class StageRunner:
             start = time.perf_counter()
             result = function(folder)
             seconds = time.perf_counter() - start
-            record = {"name": name, "settings": settings, "inputs": [s.key for s in inputs], "seconds": seconds, "result": result}
+            record = {"name": name, "settings": settings, "inputs": [s.key for s in inputs], "seconds": seconds, "result": result,
+                      "folder": str(folder)}
             atomic_write_text(marker, json.dumps(record, indent=1, default=str))
             stage = Stage(name, key, folder, False, seconds, result)
             self.console.print(Text.assemble(("✓", "green"), f" {name}: done in {seconds / 60:.1f} min ({folder})"))
@@ -90,3 +99,16 @@ class StageRunner:
     def summary(self) -> list[dict]:
         """One row per stage of this run: name, folder, reused, minutes."""
         return [{"stage": s.name, "folder": str(s.folder), "reused": s.reused, "minutes": round(s.seconds / 60, 2)} for s in self.stages]
+
+
+def _moved(value: Any, old: str, new: str) -> Any:
+    """``value`` (a JSON result) with every string naming ``old`` or a path under it renamed to ``new``."""
+    if isinstance(value, str):
+        if value == old or value.startswith(old.rstrip("/") + "/"):
+            return new + value[len(old.rstrip("/")):]
+        return value
+    if isinstance(value, dict):
+        return {k: _moved(v, old, new) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_moved(v, old, new) for v in value]
+    return value

@@ -44,3 +44,21 @@ def test_a_failed_stage_leaves_no_marker_and_runs_again(tmp_path: Path) -> None:
     seen = []
     stage = StageRunner(tmp_path).run("train", {"steps": 5}, lambda f: seen.append(sorted(p.name for p in f.iterdir())) or "ok")
     assert stage.folder == folder and not stage.reused and seen == [["partial.txt"]] and stage.result == "ok"
+
+
+def test_a_reused_stage_names_its_files_where_the_store_is_now(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A store written through a relative path and read from elsewhere, or moved, still finds a stage's files."""
+
+    def train(folder: Path) -> dict:
+        (folder / "checkpoint.pt").write_text("weights")
+        return {"checkpoint": str(folder / "checkpoint.pt"), "loss": 0.5, "files": [str(folder / "tb")], "note": "runs/elsewhere"}
+
+    monkeypatch.chdir(tmp_path)
+    written = StageRunner(Path("runs/stages")).run("train", {"steps": 3}, train)
+    assert written.result["checkpoint"] == "runs/stages/" + written.key + "/checkpoint.pt"
+    (tmp_path / "runs").rename(tmp_path / "moved")
+    for root in (tmp_path / "moved" / "stages", Path("moved/stages")):
+        reused = StageRunner(root).run("train", {"steps": 3}, train)
+        assert reused.reused and Path(reused.result["checkpoint"]).read_text() == "weights"
+        assert reused.result["files"] == [str(root / written.key / "tb")]
+        assert reused.result["loss"] == 0.5 and reused.result["note"] == "runs/elsewhere"  # not a path under the stage

@@ -4,11 +4,12 @@ Knowing which pixels are the robot gives a world model more than a set of pixels
 the arm stands now, the table behind it was usually visible earlier in the episode, when the arm
 was elsewhere, and on a static table most of it still shows the colour last seen. A model given
 one context frame cannot know those pixels; a static camera's earlier frames and their robot masks
-do (benchmarks/RESULTS.md, "World memory", measures how many and how well). The robot-aware world model uses the memory to fill the pixels
-its predictions uncover (``world_memory`` of the ``ra`` kind); the controller keeps one per episode.
+do (benchmarks/RESULTS.md, "World memory", measures how many and how well). The robot-aware world
+model uses the memory to fill the pixels its predictions uncover (``world_memory`` of the ``ra``
+kind); the controller keeps one per episode.
 
-Pixels within ``margin`` of the robot are not stored: their anti-aliased colour blends the robot's
-into the table's.
+A ``margin`` leaves out the pixels next to the robot, whose anti-aliased colour blends the robot's
+into the table's; on the simulated push data keeping them predicted better (``MEMORY_MARGIN`` 0).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from rac_core.images import grow_masks, to_model
 __all__ = ["MEMORY_MARGIN", "WorldMemory"]
 
 MEMORY_MARGIN = 0
-"""Pixels next to the robot left out of the memory (0: every world pixel is remembered; see :meth:`WorldMemory.update`)."""
+"""Pixels next to the robot left out of the memory by default (0: every world pixel is remembered)."""
 
 
 @dataclass(frozen=True)

@@ -413,7 +413,7 @@ def _models_and_datasets(
     for name, path in checkpoints.items():
         models[name] = LearnedWorldModel.from_checkpoint(path, device=device, sample=sample)
         if memory and models[name].spec.robot_aware:
-            models[f"{name}+memory"] = LearnedWorldModel.from_checkpoint(path, device=device, sample=sample, world_memory=True)
+            models[f"{name}+memory"] = models[name].filling_from_memory()
     datasets: dict[str, Any] = {
         name: SequenceDataset(path, n_past=1, n_future=n_future, action_dims=action_dim, split=split, world_memory=memory)
         for name, path in _named(data, "--data").items()

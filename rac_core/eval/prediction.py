@@ -61,14 +61,15 @@ class SequencePredictor(Protocol):
         ...
 
 
-def world_memory_for(model: SequencePredictor, batch: Mapping[str, Any], device: torch.device) -> tuple[torch.Tensor, torch.Tensor] | None:
-    """The batch's world memory (colours [N, 3, H, W], known [N, H, W]) for a model that fills from one
-    (``world_memory``), else None."""
+def world_memory_for(model: SequencePredictor, batch: Mapping[str, Any], device: torch.device) -> dict[str, Any]:
+    """Extra ``predict_sequences`` arguments for ``model``: ``{"memory": (colours [N, 3, H, W], known [N, H, W])}``
+    from the batch for a model that fills from one (``world_memory``), else none (predictors without
+    the argument keep working)."""
     if not getattr(model, "world_memory", False):
-        return None
+        return {}
     if "memory_colours" not in batch:
         raise ValueError("a model with world_memory needs datasets made with SequenceDataset(world_memory=True)")
-    return batch["memory_colours"].to(device), batch["memory_known"].to(device)
+    return {"memory": (batch["memory_colours"].to(device), batch["memory_known"].to(device))}
 
 
 @dataclass(frozen=True)
@@ -165,8 +166,7 @@ def evaluate_prediction(
             rows = _grid_rows(images, masks, grids - len(drawn))
             for name, model in models.items():
                 generator = torch.Generator(device).manual_seed(seed)
-                memory = world_memory_for(model, batch, device)
-                best, frames = _best_of(model, images, actions, masks, states, samples, generator, memory)
+                best, frames = _best_of(model, images, actions, masks, states, samples, generator, world_memory_for(model, batch, device))
                 for metric in METRICS:
                     per_model[name][metric].append(best[metric])
                 for row, frame in zip(rows, frames):
@@ -198,15 +198,15 @@ def _best_of(
     states: torch.Tensor,
     samples: int,
     generator: torch.Generator,
-    memory: tuple[torch.Tensor, torch.Tensor] | None = None,
+    extra: Mapping[str, Any] | None = None,
 ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
-    """Per sequence, the best value of each metric over K rollouts, and the frames of the best world-PSNR rollout."""
+    """Per sequence, the best value of each metric over K rollouts, and the frames of the best world-PSNR
+    rollout; ``extra``: further ``predict_sequences`` arguments (:func:`world_memory_for`)."""
     stochastic = model.stochastic and samples > 1
     best: dict[str, torch.Tensor] = {}
     best_frames = None
-    extra = {} if memory is None else {"memory": memory}
     for _ in range(samples if stochastic else 1):
-        frames = model.predict_sequences(images[:, 0], actions, masks, states, sample=stochastic, generator=generator, **extra).to(images.device)
+        frames = model.predict_sequences(images[:, 0], actions, masks, states, sample=stochastic, generator=generator, **(extra or {})).to(images.device)
         scores = prediction_metrics(frames.float(), images[:, 1:], masks[:, 1:])
         if not best:
             best, best_frames = scores, frames

@@ -184,8 +184,7 @@ def world_pixel_breakdown(
             for s, keep in sets.items():
                 shares[s].append(keep.float().mean((-2, -1)).mean(1))
             for name, model in models.items():
-                memory = world_memory_for(model, batch, device)
-                extra = {} if memory is None else {"memory": memory}
+                extra = world_memory_for(model, batch, device)
                 frames = model.predict_sequences(images[:, 0], actions, masks, states, sample=False, **extra).to(device).float()
                 error = (frames - images[:, 1:]).square().sum(2)  # [N, T, H, W]
                 for s, keep in sets.items():

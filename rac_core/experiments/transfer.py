@@ -240,7 +240,7 @@ def _predict(runner: StageRunner, config: TransferConfig, models: dict[str, Stag
         for name, stage in models.items():
             model = predictors[name] = LearnedWorldModel.from_checkpoint(stage.result["checkpoint"], device=config.train.device, sample=config.samples > 1)
             if memory and model.spec.robot_aware:
-                predictors[f"{name}+memory"] = LearnedWorldModel(model.kind, model.network, sample=model.sample, world_memory=True)
+                predictors[f"{name}+memory"] = model.filling_from_memory()
         datasets = {name: SequenceDataset(stage.folder, n_past=1, n_future=5, action_dims=2, split="all", world_memory=memory) for name, stage in data.items()}
         results = evaluate_prediction(predictors, datasets, folder, samples=config.samples, seed=config.seed, device=config.train.device)
         return results.to_dict()

@@ -90,6 +90,7 @@ class LearnedWorldModel:
         image_size: (W, H).
         sample: default for stochastic (True) or prior-mean (False) rollouts.
         world_memory: fill uncovered pixels from ``observation.world_memory`` (robot-aware kinds).
+        seed: seed of the model's own noise generator.
         stochastic: always True: SVG models can draw several futures (best-of-K evaluation).
     """
 
@@ -101,6 +102,7 @@ class LearnedWorldModel:
         if world_memory and not network.spec.robot_aware:
             raise ValueError(f"world_memory needs a robot-aware model; a {kind!r} model does not know which pixels the robot uncovers")
         self.world_memory = world_memory
+        self.seed = seed
         self.kind = kind
         self.network = network.eval()
         self.spec: SVGSpec = network.spec
@@ -127,6 +129,10 @@ class LearnedWorldModel:
         network = SVG(checkpoint.spec)
         network.load_state_dict(checkpoint.model)
         return cls(checkpoint.kind, network.to(device), normalise=normalise, sample=sample, seed=seed, world_memory=world_memory)
+
+    def filling_from_memory(self) -> "LearnedWorldModel":
+        """The same network (shared, not copied) with ``world_memory`` on: the ``NAME+memory`` rows of evaluations."""
+        return LearnedWorldModel(self.kind, self.network, normalise=self.normalise, sample=self.sample, seed=self.seed, world_memory=True)
 
     def current_state(self, state: RobotState) -> torch.Tensor:
         """Normalised state [5] of the observed robot (see the module docstring)."""

@@ -46,6 +46,13 @@ def test_train_resume_and_finetune_from_the_cli(tmp_path: Path) -> None:
     assert "| ra | " in result.output and "| copy start frame | " in result.output and "synthetic: disoccluded" in result.output and "synthetic: near" in result.output
     saved = json.loads((pixels / "world_pixels.json").read_text())
     assert set(saved["psnr"]) == {"ra", "copy start frame"} and saved["sequences"] == {"synthetic": 4} and saved["margin"] == 1
+    # --memory: each robot-aware model scored again, filling uncovered pixels from the episode's memory
+    common = ["--memory", "--model", f"ra={run / 'checkpoint.pt'}", "--data", f"synthetic={data}", "--max-sequences", "4"]
+    for args in (["world-pixels", *common, "--out", str(tmp_path / "pixels-memory")],
+                 ["prediction", *common, "--samples", "1", "--out", str(tmp_path / "table-memory")]):
+        result = CliRunner().invoke(app, ["evaluate", *args])
+        assert result.exit_code == 0, result.output
+        assert "| ra | " in result.output and "| ra+memory | " in result.output
 
     result = CliRunner().invoke(app, ["train", "--data", str(tmp_path / "missing"), "--out", str(run)])
     assert result.exit_code == 1 and "error" in result.output

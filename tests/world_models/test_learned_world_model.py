@@ -185,3 +185,9 @@ def test_world_memory_is_a_field_of_the_robot_aware_kind_only() -> None:
     network = SVG(make_spec("vf", SVGOptions(**TINY), (W, H), 2))
     with pytest.raises(ValueError, match="robot-aware"):
         LearnedWorldModel("vf", network, world_memory=True)
+    with pytest.raises(ValueError, match="robot-aware"):
+        LearnedWorldModel("vf", network).filling_from_memory()
+    plain = build(RAWorldConfig(**TINY, world_memory=False))
+    twin = plain.filling_from_memory()
+    assert twin.world_memory and not plain.world_memory and twin.network is plain.network
+    assert (twin.normalise, twin.sample, twin.seed) == (plain.normalise, plain.sample, plain.seed)

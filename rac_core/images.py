@@ -6,7 +6,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-__all__ = ["to_model", "to_uint8", "goal_images_for", "grow_masks"]
+__all__ = ["MOTION_CHANGE", "MOTION_MARGIN", "to_model", "to_uint8", "goal_images_for", "grow_masks", "moving_world_pixels"]
 
 
 def to_model(images: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -49,3 +49,35 @@ def grow_masks(masks: torch.Tensor, pixels: int) -> torch.Tensor:
         return masks.bool()
     flat = masks.reshape(-1, 1, *masks.shape[-2:]).to(torch.float32)
     return F.max_pool2d(flat, 2 * pixels + 1, stride=1, padding=pixels).reshape(masks.shape) > 0
+
+
+MOTION_CHANGE = 0.1
+"""Colour change (in [0, 1] units, in some channel) that makes a world pixel one where the world moved."""
+
+MOTION_MARGIN = 2
+"""Pixels from the robot within which a change is not counted as the world's: a mask's anti-aliased
+border blends the moving robot's colour into the world pixels next to it."""
+
+
+def moving_world_pixels(
+    before: torch.Tensor,
+    after: torch.Tensor,
+    robot_before: torch.Tensor,
+    robot_after: torch.Tensor,
+    margin: int = MOTION_MARGIN,
+    change: float = MOTION_CHANGE,
+) -> torch.Tensor:
+    """Where the world itself changed between two true frames: an object moved, pushed or not.
+
+    A pixel counts when its colour changed by more than ``change`` in some channel and it lies more
+    than ``margin`` pixels from the robot in both frames (so neither the robot nor its border is in it).
+
+    Args:
+        before, after: [..., 3, H, W] float in [0, 1] (broadcastable against each other).
+        robot_before, robot_after: [..., H, W] bool robot masks of the two frames.
+
+    Returns:
+        [..., H, W] bool.
+    """
+    changed = (after - before).abs().amax(-3) > change
+    return changed & ~grow_masks(robot_before, margin) & ~grow_masks(robot_after, margin)

@@ -13,7 +13,11 @@ this breakdown scores each prediction on five subsets of a target frame's world 
 * ``near``: ``seen`` pixels within ``margin`` pixels of the robot in either frame: where
   anti-aliased mask borders blend the robot's colour into world pixels, and where the hand
   touches things;
-* ``away``: the other ``seen`` pixels, more than ``margin`` pixels from the robot in both frames.
+* ``away``: the other ``seen`` pixels, more than ``margin`` pixels from the robot in both frames;
+* ``moved``: the ``away`` pixels whose true colour changes from the start frame to the target
+  (:func:`rac_core.images.moving_world_pixels`): where an object moves, so what a model gets right
+  there is the world's dynamics, pushes included, rather than its appearance. A model that predicts
+  no motion scores what copying the start frame scores on them.
 
 Mean PSNR per set says how hard a set is; where a model's error comes from is each set's share of
 the squared error summed over all world pixels (``error_share``), since a set covering 3 % of the
@@ -36,12 +40,12 @@ from torch.utils.data import DataLoader, Dataset, Subset
 
 from rac_core.eval.metrics import psnr
 from rac_core.eval.prediction import SequencePredictor, world_memory_for
-from rac_core.images import grow_masks, to_model
+from rac_core.images import grow_masks, moving_world_pixels, to_model
 from rac_core.io import atomic_write_text
 
 __all__ = ["PIXEL_SETS", "CopyStart", "WorldPixelResults", "pixel_sets", "world_pixel_breakdown"]
 
-PIXEL_SETS = ("world", "seen", "disoccluded", "near", "away")
+PIXEL_SETS = ("world", "seen", "disoccluded", "near", "away", "moved")
 
 
 class CopyStart:
@@ -63,13 +67,15 @@ class CopyStart:
         return start[:, None].expand(-1, actions.shape[1], -1, -1, -1)
 
 
-def pixel_sets(masks: torch.Tensor, margin: int = 2) -> dict[str, torch.Tensor]:
+def pixel_sets(masks: torch.Tensor, margin: int = 2, images: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """The pixel subsets of :data:`PIXEL_SETS` for every predicted frame.
 
     Args:
         masks: [N, T+1, H, W] bool robot masks, start frame first.
         margin: pixels from the robot that make a seen pixel ``near`` rather than ``away`` (a
             square neighbourhood, >= 0).
+        images: [N, T+1, 3, H, W] float in [0, 1], the true frames; ``moved`` needs them and is
+            left out without them.
 
     Returns:
         name -> [N, T, H, W] bool.
@@ -78,13 +84,18 @@ def pixel_sets(masks: torch.Tensor, margin: int = 2) -> dict[str, torch.Tensor]:
         raise ValueError(f"masks must be [N, T+1, H, W] with T >= 1, got {tuple(masks.shape)}")
     if margin < 0:
         raise ValueError(f"margin must be >= 0 pixels, got {margin}")
+    if images is not None and tuple(images.shape) != (*masks.shape[:2], 3, *masks.shape[2:]):
+        raise ValueError(f"images must be [N, T+1, 3, H, W] = {[*masks.shape[:2], 3, *masks.shape[2:]]}, got {tuple(images.shape)}")
     robot = masks.bool()
     start, target = robot[:, :1].expand_as(robot[:, 1:]), robot[:, 1:]
     world = ~target
     grown = grow_masks(robot, margin)
     seen = world & ~start
     away = ~grown[:, 1:] & ~grown[:, :1].expand_as(grown[:, 1:])
-    return {"world": world, "seen": seen, "disoccluded": world & start, "near": seen & ~away, "away": away}
+    sets = {"world": world, "seen": seen, "disoccluded": world & start, "near": seen & ~away, "away": away}
+    if images is not None:
+        sets["moved"] = moving_world_pixels(images[:, :1], images[:, 1:], start, target, margin)
+    return sets
 
 
 @dataclass
@@ -180,7 +191,7 @@ def world_pixel_breakdown(
             masks = batch["masks"].to(device).bool()
             states = batch["states"].to(device, torch.float32)
             actions = batch["actions"].to(device, torch.float32)
-            sets = pixel_sets(grow_masks(masks, mask_margin), margin)
+            sets = pixel_sets(grow_masks(masks, mask_margin), margin, images)
             for s, keep in sets.items():
                 shares[s].append(keep.float().mean((-2, -1)).mean(1))
             for name, model in models.items():

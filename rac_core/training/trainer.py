@@ -33,7 +33,7 @@ from rac_core.threads import tick as follow_free_cores
 from rac_core.training.augment import add_occluders
 from rac_core.training.data import Batch, EpochBatchSampler, SampleInfo, mix_datasets, to_batch
 from rac_core.training.distributed import Replica, gather_from_replicas, join, leave, mean_over_replicas
-from rac_core.training.losses import image_l1, world_l1
+from rac_core.training.losses import image_l1, motion_weights, world_l1
 from rac_core.training.schedule import teacher_mask, teacher_probability
 from rac_core.training.visuals import image_grid, mask_frames
 from rac_core.validation import Device, PositiveFinite, Seed
@@ -89,6 +89,9 @@ class TrainConfig(SVGOptions):
         occluder_probability: share of training sequences whose robot masks get random static
             rectangles added (robot-aware kinds only; :mod:`rac_core.training.augment`), for
             robustness to target robots larger than the source robot. 0 trains as in the paper.
+        motion_weight: extra loss weight of the target pixels where the world moved since the
+            previous true frame, away from the robot (:func:`rac_core.training.losses.motion_weights`;
+            every kind alike). 0 trains as in the paper.
         log_every, image_every, checkpoint_every: intervals in steps.
     """
 
@@ -106,6 +109,7 @@ class TrainConfig(SVGOptions):
     dataset_weights: tuple[PositiveFinite, ...] | None = None
     init_from: Path | None = None
     occluder_probability: float = Field(0.0, ge=0.0, le=1.0)
+    motion_weight: float = Field(0.0, ge=0.0, le=1000.0, allow_inf_nan=False)
     log_every: int = Field(50, ge=1)
     image_every: int = Field(1000, ge=1)
     checkpoint_every: int = Field(1000, ge=1)
@@ -349,10 +353,12 @@ class _Run:
             generator,
         )
         target = batch.images[:, 1:]
+        robot = self.network.robot_masks(masks)
+        weights = motion_weights(batch.images, robot, config.motion_weight) if config.motion_weight else None
         if spec.robot_aware:
-            l1 = world_l1(out.predictions, target, self.network.robot_masks(masks[:, 1:])).mean()
+            l1 = world_l1(out.predictions, target, robot[:, 1:], weights).mean()
         else:
-            l1 = image_l1(out.predictions, target).mean()
+            l1 = image_l1(out.predictions, target, weights).mean()
         kl = out.kl.mean()
         loss = l1 + config.kl_weight * kl
         self.optimizer.zero_grad(set_to_none=True)

@@ -41,7 +41,8 @@ class SlidingRobot(Dataset):
 def test_the_sets_partition_the_world_pixels() -> None:
     masks = SlidingRobot().masks
     sets = pixel_sets(masks, margin=1)
-    world, seen, hidden, near, away = (sets[s] for s in PIXEL_SETS)
+    assert "moved" not in sets  # it needs the images
+    world, seen, hidden, near, away = (sets[s] for s in PIXEL_SETS if s != "moved")
     assert torch.equal(seen | hidden, world) and not (seen & hidden).any()
     assert torch.equal(near | away, seen) and not (near & away).any()
     assert away.sum() < seen.sum() and near.any()
@@ -62,6 +63,54 @@ def test_copying_the_start_frame_is_exact_where_the_world_was_seen() -> None:
     share = results.share["slide"]
     assert math.isclose(share["seen"] + share["disoccluded"], share["world"], rel_tol=1e-6)
     assert math.isclose(share["world"], 1.0 - 32 / (H * W), rel_tol=1e-6)
+
+
+class PushedBlock(SlidingRobot):
+    """:class:`SlidingRobot` on a grey world with a blue 1 x 2 block in the bottom row moving 1 pixel right per frame.
+
+    Each sample's actions carry its index, so :class:`Oracle` can return its true frames.
+    """
+
+    def __init__(self, size: int = 3) -> None:
+        super().__init__(size)
+        self.images[~self.masks] = 128
+        for t in range(T + 1):
+            self.images[:, t, H - 1, 1 + t : 3 + t] = torch.tensor([0, 0, 255], dtype=torch.uint8)
+        self.actions = torch.arange(size, dtype=torch.float32)[:, None, None].expand(-1, T, 2).clone()
+
+
+class Oracle:
+    """Predicts a :class:`PushedBlock` sample's true frames (read through the index in its actions)."""
+
+    stochastic = False
+
+    def __init__(self, data: PushedBlock) -> None:
+        self.frames = data.images.permute(0, 1, 4, 2, 3).float() / 255
+
+    def predict_sequences(self, start, actions, masks, states, *, sample, generator=None) -> torch.Tensor:
+        return self.frames[actions[:, 0, 0].long(), 1:]
+
+
+def test_moved_pixels_are_where_the_world_changes_away_from_the_robot() -> None:
+    data = PushedBlock()
+    images = data.images.permute(0, 1, 4, 2, 3).float() / 255
+    sets = pixel_sets(data.masks, margin=1, images=images)
+    moved = sets["moved"]
+    assert not (moved & ~sets["away"]).any()
+    # Step t: the block's columns 1-2 at the start and 1+t..2+t now differ in 2 * min(t, 2) pixels of the bottom row.
+    assert moved[0].sum((-2, -1)).tolist() == [2, 4, 4]
+    assert moved[0, 0, H - 1, [1, 3]].all() and moved[0, 0].sum() == 2
+    results = world_pixel_breakdown({"copy": CopyStart(), "oracle": Oracle(data)}, {"push": data}, margin=1)
+    assert results.psnr["copy"]["push"]["moved"] < 10.0 and results.psnr["copy"]["push"]["away"] > 15.0
+    assert results.psnr["oracle"]["push"]["moved"] == PSNR_CAP_DB
+    assert math.isclose(results.share["push"]["moved"], 10 / 3 / (H * W), rel_tol=1e-6)
+    with pytest.raises(ValueError, match=r"images must be \[N, T\+1, 3, H, W\]"):
+        pixel_sets(data.masks, images=images[:, :, :, :-1])
+
+
+def test_a_still_world_has_no_moved_pixels() -> None:
+    scores = world_pixel_breakdown({"copy": CopyStart()}, {"slide": SlidingRobot()}, margin=1).psnr
+    assert math.isnan(scores["copy"]["slide"]["moved"])
 
 
 class RememberedSlidingRobot(SlidingRobot):

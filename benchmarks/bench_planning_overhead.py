@@ -17,15 +17,17 @@ The split wraps those callables on the built controller with ``time.perf_counter
 attribute the same time to hundreds of ATen operators instead of to the components. The wrappers
 cost a few microseconds per call, a handful of calls per CEM iteration. Each row is the median of
 ``--repeats`` cold planning steps (the planner is reset before each, so every step does the same
-work) after one warm-up step.
+work) after one warm-up step; the rows' timed steps alternate.
 
 World models: ``static`` (no work: the share outside it is the whole overhead), ``simulator``
 (ground-truth MuJoCo, :mod:`rac_core.world_models.simulator`), the learned ``ra`` model at the
-``cpu`` and ``paper`` presets with fresh weights (the forward pass costs the same trained or not)
-and, given ``--checkpoint`` (repeatable, ``NAME=PATH``), trained ones. Budgets: the paper's CEM
-(300 samples x 10 iterations, top 10), the budget of the cost study and the paper's zero-shot Franka runs (100 x 3, top 10), the
-cheaper iCEM budget of the cost study (50 x 3, top 5, coloured noise beta 2, 30 % elite carry-over,
-best sequence kept) and MPPI with as many candidates as the study budget (100 x 3).
+``cpu`` and ``paper`` presets with fresh weights (the forward pass costs the same trained or not),
+the ``cpu`` one with ``compile: true`` (its first step compiles, or reads inductor's on-disk cache:
+the "first step" column) and, given ``--checkpoint`` (repeatable, ``NAME=PATH``), trained ones.
+Budgets: the paper's CEM (300 samples x 10 iterations, top 10), the budget of the cost study and the
+paper's zero-shot Franka runs (100 x 3, top 10), the cheaper iCEM budget of the cost study (50 x 3,
+top 5, coloured noise beta 2, 30 % elite carry-over, best sequence kept) and MPPI with as many
+candidates as the study budget (100 x 3).
 
     python benchmarks/bench_planning_overhead.py --checkpoint runs/ra/checkpoint.pt
     python benchmarks/bench_planning_overhead.py --models --checkpoint old=a.pt --checkpoint new=b.pt
@@ -115,24 +117,29 @@ def instrument(controller: rac_core.Controller, watch: Stopwatch) -> None:
     controller.cost = watch.wrap("cost", controller.cost)
 
 
-def breakdown(config: dict[str, Any], repeats: int) -> tuple[dict[str, float], float, int]:
-    """Median seconds per part and of the whole step, and candidates scored per step."""
-    controller = rac_core.build(config)
-    task = build_task("push")
-    env = environment_for(controller, task)
-    instance = task.instance(0, controller.robot.spec)
-    observation = task.reset(env, instance).to_observation()
-    goal = task.goals(env, instance)[0]
-    watch = Stopwatch(torch.device(config.get("device", "cpu")))
-    instrument(controller, watch)
-    rows, evaluations = [], 0
-    for repeat in range(repeats + 1):  # the first is a warm-up
-        controller.reset()
-        watch.seconds = {}
+class Row:
+    """One (world model, budget) controller, instrumented, planning from push instance 0."""
+
+    def __init__(self, config: dict[str, Any]) -> None:
+        self.controller = rac_core.build(config)
+        task = build_task("push")
+        self.env = environment_for(self.controller, task)
+        instance = task.instance(0, self.controller.robot.spec)
+        self.observation = task.reset(self.env, instance).to_observation()
+        self.goal = task.goals(self.env, instance)[0]
+        self.watch = Stopwatch(torch.device(config.get("device", "cpu")))
+        instrument(self.controller, self.watch)
+        self.steps: list[tuple[dict[str, float], float]] = []
+        self.evaluations = 0
+
+    def plan(self) -> float:
+        """One cold planning step (the planner reset first); records its split, returns its seconds."""
+        self.controller.reset()
+        self.watch.seconds = {}
         start = time.perf_counter()
-        step = controller.plan(observation, goal)
+        step = self.controller.plan(self.observation, self.goal)
         total = time.perf_counter() - start
-        s = watch.seconds
+        s = self.watch.seconds
         parts = {
             "P_r IK": s.get("rollout", 0.0) - s.get("rollout masks", 0.0),
             "P_r masks": s.get("rollout masks", 0.0) + s.get("current masks", 0.0),
@@ -140,13 +147,17 @@ def breakdown(config: dict[str, Any], repeats: int) -> tuple[dict[str, float], f
             "cost": s.get("cost", 0.0),
         }
         parts["planner + rest"] = total - sum(parts.values())
-        evaluations = step.evaluations
-        if repeat:
-            rows.append((parts, total))
-    env.close()
-    controller.close()
-    median_total = statistics.median(t for _, t in rows)
-    return {p: statistics.median(r[p] for r, _ in rows) for p in PARTS}, median_total, evaluations
+        self.evaluations = step.evaluations
+        self.steps.append((parts, total))
+        return total
+
+    def medians(self) -> tuple[dict[str, float], float]:
+        """Median seconds per part and of the whole step over the timed steps."""
+        return {p: statistics.median(r[p] for r, _ in self.steps) for p in PARTS}, statistics.median(t for _, t in self.steps)
+
+    def close(self) -> None:
+        self.env.close()
+        self.controller.close()
 
 
 # Timing does not depend on the weights, so the learned rows use freshly initialised networks of
@@ -156,6 +167,7 @@ WORLD_MODELS: dict[str, dict[str, Any]] = {
     "simulator": {"kind": "simulator"},
     "ra cpu": {"kind": "ra", "preset": "cpu"},
     "ra paper": {"kind": "ra", "preset": "paper"},
+    "ra cpu compiled": {"kind": "ra", "preset": "cpu", "compile": True},
 }
 
 
@@ -170,21 +182,36 @@ def world_models(names: list[str], checkpoints: dict[str, Path]) -> dict[str, di
 
 
 def run(models: dict[str, dict[str, Any]], budgets: list[str], repeats: int, device: str) -> str:
+    """Every row's first step (a warm-up: with ``compile``, the compilation), then the timed steps in
+    alternation, row after row, so that a machine getting busier or quieter affects all rows alike."""
     base = {**yaml.safe_load(CONFIG.read_text()), "device": device}
+    rows = {
+        (wm_name, budget_name): Row({**base, "world_model": wm, "planner": BUDGETS[budget_name]})
+        for wm_name, wm in models.items()
+        for budget_name in budgets
+    }
+    try:
+        first = {}
+        for key, row in rows.items():
+            first[key] = row.plan()
+            row.steps.clear()
+        for _ in range(repeats):
+            for row in rows.values():
+                row.plan()
+    finally:
+        for row in rows.values():
+            row.close()
     lines = [
         "| world model | budget | candidates / step | step s | "
         + " | ".join(f"{p} s" for p in PARTS)
-        + " | outside the world model |",
-        "|---|---|---|---|" + "---|" * len(PARTS) + "---|",
+        + " | outside the world model | first step s |",
+        "|---|---|---|---|" + "---|" * len(PARTS) + "---|---|",
     ]
-    for wm_name, wm in models.items():
-        for budget_name in budgets:
-            config = {**base, "world_model": wm, "planner": BUDGETS[budget_name]}
-            parts, total, evaluations = breakdown(config, repeats)
-            outside = 1.0 - parts["world model"] / total
-            cells = " | ".join(f"{parts[p]:.3f} ({100 * parts[p] / total:.0f}%)" for p in PARTS)
-            lines.append(f"| {wm_name} | {budget_name} | {evaluations} | {total:.3f} | {cells} | {100 * outside:.0f}% |")
-            print(lines[-1], flush=True)
+    for (wm_name, budget_name), row in rows.items():
+        parts, total = row.medians()
+        outside = 1.0 - parts["world model"] / total
+        cells = " | ".join(f"{parts[p]:.3f} ({100 * parts[p] / total:.0f}%)" for p in PARTS)
+        lines.append(f"| {wm_name} | {budget_name} | {row.evaluations} | {total:.3f} | {cells} | {100 * outside:.0f}% | {first[wm_name, budget_name]:.1f} |")
     return "\n".join(lines)
 
 
@@ -213,7 +240,7 @@ def main() -> None:
         "Planning step breakdown (P_r, world model, cost, planner)",
         f"load average {load:.1f} before, {os.getloadavg()[0]:.1f} after",
         f"Franka push controller of `configs/push_franka.yaml` on {args.device} (one front camera 64 x 48, horizon 5), one cold "
-        f"planning step from push instance 0, median of {args.repeats} after a warm-up; percentages are shares of the step",
+        f"planning step from push instance 0, median of {args.repeats} after a warm-up, the rows' steps alternated; percentages are shares of the step",
     )
     emit(f"{head}\n{table}\n", args.append)
 

@@ -13,6 +13,7 @@ state and the future states come from one normaliser.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Literal
@@ -48,11 +49,13 @@ class LearnedWorldConfig(ComponentConfig, SVGOptions):
             with freshly initialised (untrained) weights, seeded by the controller's seed.
         sample: draw z from the learned prior (stochastic rollouts); False uses the prior mean.
         action_dim: A, the action size.
+        compile: run the planning rollout through ``torch.compile`` (see :class:`LearnedWorldModel`).
     """
 
     checkpoint: Path | None = None
     sample: bool = False
     action_dim: int = Field(2, ge=1)
+    compile: bool = False
 
 
 class RAWorldConfig(LearnedWorldConfig):
@@ -91,13 +94,26 @@ class LearnedWorldModel:
         sample: default for stochastic (True) or prior-mean (False) rollouts.
         world_memory: fill uncovered pixels from ``observation.world_memory`` (robot-aware kinds).
         seed: seed of the model's own noise generator.
+        compile: :meth:`predict` runs the rollout through ``torch.compile`` (static shapes). Each new
+            batch shape compiles once (about a minute on 2 CPU cores; inductor keeps the result in its
+            on-disk cache, so later processes take seconds), then rolls out 1.3-1.4x faster on CPU
+            (benchmarks/RESULTS.md). If compiling fails (no C++ compiler, say) it warns once and
+            goes on uncompiled. :meth:`predict_sequences` (evaluation, varying batches) stays eager.
         stochastic: always True: SVG models can draw several futures (best-of-K evaluation).
     """
 
     stochastic = True
 
     def __init__(
-        self, kind: str, network: SVG, *, normalise: Normaliser | None = None, sample: bool = False, seed: int = 0, world_memory: bool = False
+        self,
+        kind: str,
+        network: SVG,
+        *,
+        normalise: Normaliser | None = None,
+        sample: bool = False,
+        seed: int = 0,
+        world_memory: bool = False,
+        compile: bool = False,
     ) -> None:
         if world_memory and not network.spec.robot_aware:
             raise ValueError(f"world_memory needs a robot-aware model; a {kind!r} model does not know which pixels the robot uncovers")
@@ -112,6 +128,25 @@ class LearnedWorldModel:
         self.normalise = normalise
         self._device = next(network.parameters()).device
         self._generator = torch.Generator(self._device).manual_seed(seed)
+        self.compile = compile
+        self._compiled: Callable[..., torch.Tensor] | None = torch.compile(network.rollout, dynamic=False) if compile else None
+
+    def _planning_rollout(self, *args: object, **kwargs: object) -> torch.Tensor:
+        """``network.rollout``, compiled if asked; a failed compilation falls back to eager for good."""
+        if self._compiled is None:
+            return self.network.rollout(*args, **kwargs)
+        try:
+            return self._compiled(*args, **kwargs)
+        except (ValueError, TypeError):  # the inputs' own errors, raised as the eager rollout raises them
+            raise
+        except Exception as error:  # noqa: BLE001 - whatever the compiler stack raises (a missing C++ compiler, ...)
+            warnings.warn(
+                f"torch.compile of the {self.kind!r} rollout failed ({type(error).__name__}: {str(error)[:300]}); planning goes on uncompiled",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            self._compiled = None
+            return self.network.rollout(*args, **kwargs)
 
     @classmethod
     def from_checkpoint(
@@ -123,16 +158,19 @@ class LearnedWorldModel:
         sample: bool = False,
         seed: int = 0,
         world_memory: bool = False,
+        compile: bool = False,
     ) -> "LearnedWorldModel":
         """Load a checkpoint written by :func:`rac_core.training.train`."""
         checkpoint = load_checkpoint(path)
         network = SVG(checkpoint.spec)
         network.load_state_dict(checkpoint.model)
-        return cls(checkpoint.kind, network.to(device), normalise=normalise, sample=sample, seed=seed, world_memory=world_memory)
+        return cls(checkpoint.kind, network.to(device), normalise=normalise, sample=sample, seed=seed, world_memory=world_memory, compile=compile)
 
     def filling_from_memory(self) -> "LearnedWorldModel":
         """The same network (shared, not copied) with ``world_memory`` on: the ``NAME+memory`` rows of evaluations."""
-        return LearnedWorldModel(self.kind, self.network, normalise=self.normalise, sample=self.sample, seed=self.seed, world_memory=True)
+        return LearnedWorldModel(
+            self.kind, self.network, normalise=self.normalise, sample=self.sample, seed=self.seed, world_memory=True, compile=self.compile
+        )
 
     def current_state(self, state: RobotState) -> torch.Tensor:
         """Normalised state [5] of the observed robot (see the module docstring)."""
@@ -172,7 +210,7 @@ class LearnedWorldModel:
                     raise ValueError(f"robot.ee_state must be [B, T, 5] = {list(expected)}, got {tuple(robot.ee_state.shape)}")
                 now = self.current_state(observation.robot_state).expand(batch, 1, -1)
                 states = torch.cat([now, robot.ee_state.to(device, torch.float32)], 1).repeat_interleave(views, 0)
-            frames = self.network.rollout(
+            frames = self._planning_rollout(
                 start,
                 actions.to(device, torch.float32).repeat_interleave(views, 0),
                 masks,
@@ -275,7 +313,15 @@ def build_learned_world_model(config: LearnedWorldConfig, context: BuildContext)
     robot = context.robot
     normalise = robot.normalise if robot is not None else None  # RobotModel.normalise: the state convention of P_r
     memory = getattr(config, "world_memory", False)  # a field of the ra kind only
-    return LearnedWorldModel(config.kind, network.to(context.device), normalise=normalise, sample=config.sample, seed=context.seed, world_memory=memory)
+    return LearnedWorldModel(
+        config.kind,
+        network.to(context.device),
+        normalise=normalise,
+        sample=config.sample,
+        seed=context.seed,
+        world_memory=memory,
+        compile=config.compile,
+    )
 
 
 def _checked_spec(config: LearnedWorldConfig, kind: str, found: SVGSpec, image_size: tuple[int, int]) -> SVGSpec:

@@ -1,6 +1,10 @@
 from __future__ import annotations
 
 from dataclasses import replace
+import os
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -190,4 +194,45 @@ def test_world_memory_is_a_field_of_the_robot_aware_kind_only() -> None:
     plain = build(RAWorldConfig(**TINY, world_memory=False))
     twin = plain.filling_from_memory()
     assert twin.world_memory and not plain.world_memory and twin.network is plain.network
-    assert (twin.normalise, twin.sample, twin.seed) == (plain.normalise, plain.sample, plain.seed)
+    assert (twin.normalise, twin.sample, twin.seed, twin.compile) == (plain.normalise, plain.sample, plain.seed, plain.compile)
+
+
+@pytest.mark.skipif(not any(shutil.which(c) for c in ("g++", "c++", "clang++")), reason="torch.compile's CPU backend needs a C++ compiler")
+def test_the_compiled_planning_rollout_predicts_what_the_eager_one_does() -> None:
+    observation, actions, rollout = scene()
+    g = torch.Generator().manual_seed(4)
+    remembered = replace(observation, world_memory=WorldMemory(torch.rand(2, 3, H, W, generator=g), torch.rand(2, H, W, generator=g) > 0.5))
+    eager, compiled = build(RAWorldConfig(**TINY)), build(RAWorldConfig(**TINY, compile=True))
+    assert compiled.compile and not eager.compile and compiled.filling_from_memory().compile
+    got = compiled.predict(remembered, actions, rollout).images
+    assert compiled._compiled is not None  # it compiled, it did not fall back
+    assert torch.allclose(got, eager.predict(remembered, actions, rollout).images, atol=1e-5)
+    with pytest.raises(ValueError, match="robot.masks"):  # bad inputs raise as they do uncompiled, and compiling stays on
+        compiled.predict(observation, actions, replace(rollout, masks=rollout.masks[:, :, :1]))
+    assert compiled._compiled is not None
+
+
+FAILED_COMPILER = """
+import warnings, torch
+from test_learned_world_model import RAWorldConfig, TINY, build, scene
+observation, actions, rollout = scene()
+model = build(RAWorldConfig(**TINY, compile=True))
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    got = model.predict(observation, actions, rollout).images
+    again = model.predict(observation, actions, rollout).images
+messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning) and "torch.compile" in str(w.message)]
+assert len(messages) == 1 and "planning goes on uncompiled" in messages[0], messages
+assert model._compiled is None
+assert torch.equal(got, build(RAWorldConfig(**TINY)).predict(observation, actions, rollout).images) and torch.equal(got, again)
+print("fell back")
+"""
+
+
+def test_a_failed_compilation_warns_once_and_plans_uncompiled(tmp_path: Path) -> None:
+    # A real failure: no C++ compiler where inductor looks for one, and an empty cache so nothing compiled is found.
+    env = {**os.environ, "CXX": str(tmp_path / "no-such-c++"), "TORCHINDUCTOR_CACHE_DIR": str(tmp_path / "cache")}
+    done = subprocess.run(
+        [sys.executable, "-c", FAILED_COMPILER], cwd=Path(__file__).parent, env=env, capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0 and "fell back" in done.stdout, done.stderr[-3000:]

@@ -95,9 +95,9 @@ class LearnedWorldModel:
         world_memory: fill uncovered pixels from ``observation.world_memory`` (robot-aware kinds).
         seed: seed of the model's own noise generator.
         compile: :meth:`predict` runs the rollout through ``torch.compile`` (static shapes). Each new
-            batch shape compiles once (about a minute on 2 CPU cores; inductor keeps the result in its
-            on-disk cache, so later processes take seconds), then rolls out 1.3-1.4x faster on CPU
-            (benchmarks/RESULTS.md). If compiling fails (no C++ compiler, say) it warns once and
+            batch shape and thread count compiles once (1.5-2 minutes on 2 CPU cores; inductor keeps
+            the result in its on-disk cache, so later processes take seconds), then plans 1.2-1.6x
+            faster per step on CPU (benchmarks/RESULTS.md). If compiling fails (no C++ compiler, say) it warns once and
             goes on uncompiled. :meth:`predict_sequences` (evaluation, varying batches) stays eager.
         stochastic: always True: SVG models can draw several futures (best-of-K evaluation).
     """

@@ -6,7 +6,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-__all__ = ["MOTION_CHANGE", "MOTION_MARGIN", "to_model", "to_uint8", "goal_images_for", "grow_masks", "moving_world_pixels"]
+__all__ = ["MOTION_CHANGE", "MOTION_MARGIN", "to_model", "to_uint8", "goal_images_for", "grow_masks", "moving_world_pixels", "push_pull_inpaint"]
 
 
 def to_model(images: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -81,3 +81,33 @@ def moving_world_pixels(
     """
     changed = (after - before).abs().amax(-3) > change
     return changed & ~grow_masks(robot_before, margin) & ~grow_masks(robot_after, margin)
+
+
+def push_pull_inpaint(image: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
+    """Hidden pixels replaced by a push-pull average of the visible pixels around them.
+
+    The visible pixels are averaged down an image pyramid (2 x 2 per level) and the coarse
+    averages pulled back up, each level keeping its own average where its cell is partly visible
+    (weighted by the visible share), so a hole takes the colour of its nearest surroundings and a
+    large hole a smooth blend of them. Visible pixels are returned unchanged.
+
+    Args:
+        image: [N, C, H, W].
+        keep: [N, 1, H, W] float, 1 where visible, 0 where hidden.
+
+    Returns:
+        [N, C, H, W]; all zeros where nothing is visible at all.
+    """
+    weighted, weight = image * keep, keep
+    levels = []
+    while min(weight.shape[-2:]) > 1:
+        levels.append((weighted, weight))
+        weighted = F.avg_pool2d(weighted, 2, ceil_mode=True)
+        weight = F.avg_pool2d(weight, 2, ceil_mode=True)
+    # weighted / weight is the visible mean of a cell; the blend weighted + (1 - weight) * coarser
+    # keeps that mean in proportion to the visible share and takes the rest from the coarser level.
+    estimate = weighted / weight.clamp(min=1e-6)
+    for weighted, weight in reversed(levels):
+        coarse = F.interpolate(estimate, size=weight.shape[-2:], mode="nearest")
+        estimate = weighted + (1.0 - weight) * coarse
+    return estimate

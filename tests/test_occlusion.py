@@ -47,6 +47,26 @@ def test_the_world_memory_fills_what_the_start_frame_hid():
         fill_hidden_pixels(prediction)
 
 
+def test_never_seen_pixels_can_take_the_start_frame_inpainted_from_around_them():
+    prediction = make_prediction(torch.Generator().manual_seed(1), 2, 3, 1, 4, 4)
+    start = torch.full((1, 3, 4, 4), 0.25)
+    start[..., 1, 1] = 0.9  # under the robot at the start: not what is there
+    prediction.start_images = start
+    prediction.start_masks = torch.zeros(1, 4, 4, dtype=torch.bool)
+    prediction.start_masks[0, 1, 1] = True
+    prediction.robot.masks = torch.ones(2, 3, 1, 4, 4, dtype=torch.bool)  # hidden at every step
+    excluded = fill_hidden_pixels(prediction)
+    assert excluded.robot.masks[..., 1, 1].all() and excluded.robot.masks.sum() == 6
+    inpainted = fill_hidden_pixels(prediction, never_seen="inpaint")
+    assert not inpainted.robot.masks.any()
+    torch.testing.assert_close(inpainted.images[..., 1, 1], torch.full((2, 3, 1, 3), 0.25))  # the table around it
+    torch.testing.assert_close(inpainted.images[..., 0, 0], torch.full((2, 3, 1, 3), 0.25))  # seen pixels: their start value
+    twice = fill_hidden_pixels(inpainted, never_seen="inpaint")
+    assert torch.equal(twice.images, inpainted.images)
+    with pytest.raises(ValueError, match="never_seen must be"):
+        fill_hidden_pixels(prediction, never_seen="guess")
+
+
 def test_filling_is_idempotent_and_leaves_the_input_alone():
     prediction = make_prediction(torch.Generator().manual_seed(3), 4, 5, 2, 6, 8, mask_fraction=0.5)
     images, masks = prediction.images.clone(), prediction.robot.masks.clone()

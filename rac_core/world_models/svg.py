@@ -43,7 +43,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
 from torch.nn import functional as F
 
-from rac_core.images import grow_masks
+from rac_core.images import grow_masks, push_pull_inpaint
 
 __all__ = [
     "Kind",
@@ -310,36 +310,6 @@ class Encoder(nn.Module):
             x = level(x)
             skips.append(x)
         return self.head(x), skips
-
-
-def push_pull_inpaint(image: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
-    """Hidden pixels replaced by a push-pull average of the visible pixels around them.
-
-    The visible pixels are averaged down an image pyramid (2 x 2 per level) and the coarse
-    averages pulled back up, each level keeping its own average where its cell is partly visible
-    (weighted by the visible share), so a hole takes the colour of its nearest surroundings and a
-    large hole a smooth blend of them. Visible pixels are returned unchanged.
-
-    Args:
-        image: [N, C, H, W].
-        keep: [N, 1, H, W] float, 1 where visible, 0 where hidden.
-
-    Returns:
-        [N, C, H, W]; all zeros where nothing is visible at all.
-    """
-    weighted, weight = image * keep, keep
-    levels = []
-    while min(weight.shape[-2:]) > 1:
-        levels.append((weighted, weight))
-        weighted = F.avg_pool2d(weighted, 2, ceil_mode=True)
-        weight = F.avg_pool2d(weight, 2, ceil_mode=True)
-    # weighted / weight is the visible mean of a cell; the blend weighted + (1 - weight) * coarser
-    # keeps that mean in proportion to the visible share and takes the rest from the coarser level.
-    estimate = weighted / weight.clamp(min=1e-6)
-    for weighted, weight in reversed(levels):
-        coarse = F.interpolate(estimate, size=weight.shape[-2:], mode="nearest")
-        estimate = weighted + (1.0 - weight) * coarse
-    return estimate
 
 
 def _upsample2(x: torch.Tensor) -> torch.Tensor:

@@ -130,7 +130,7 @@ class MultiviewCost:
         if getattr(self.inner, "fills_hidden", False):
             # Filling looks back along the whole rollout, which folding the steps would cut; filled
             # predictions fill to themselves, so the inner cost's own fill changes nothing.
-            prediction = fill_hidden_pixels(prediction)
+            prediction = fill_hidden_pixels(prediction, getattr(self.inner, "never_seen", "exclude"))
         folded = _fold_steps(prediction, steps)
         S = folded.images.shape[0] // B
         per_view = torch.stack(

@@ -6,10 +6,10 @@ import math
 from typing import Literal
 
 import torch
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from rac_core.images import goal_images_for
-from rac_core.occlusion import fill_hidden_pixels
+from rac_core.occlusion import NeverSeen, fill_hidden_pixels
 from rac_core.protocols import Goal, Prediction
 from rac_core.registry import BuildContext, ComponentConfig
 
@@ -35,6 +35,10 @@ class RobotAwareCostConfig(ComponentConfig):
             cost); ``"last_seen"`` scores them with the value they had when last visible
             (:func:`rac_core.occlusion.fill_hidden_pixels`), so hiding the object or its goal
             under the hand is no longer cheap; needs the controller's start frame.
+        never_seen: with ``hidden="last_seen"``, the pixels hidden at the start and never seen
+            before: ``"exclude"`` drops them; ``"inpaint"`` scores them with the start frame
+            inpainted from the world around them, so a start with the hand over the object or its
+            goal does not make every move that uncovers them look worse than holding still.
     """
 
     kind: str = "ra"
@@ -43,6 +47,13 @@ class RobotAwareCostConfig(ComponentConfig):
     gripper_weight: float = Field(0.1, ge=0.0)
     steps: Steps = "last"
     hidden: Hidden = "exclude"
+    never_seen: NeverSeen = "exclude"
+
+    @model_validator(mode="after")
+    def _never_seen_needs_last_seen(self) -> "RobotAwareCostConfig":
+        if self.never_seen != "exclude" and self.hidden != "last_seen":
+            raise ValueError(f"never_seen: {self.never_seen} needs hidden: last_seen (with hidden: {self.hidden} no hidden pixel is filled)")
+        return self
 
 
 class RobotAwareCost:
@@ -66,17 +77,23 @@ class RobotAwareCost:
         hidden: Hidden = "exclude",
         yaw_weight: float = 0.0,
         gripper_weight: float = 0.1,
+        never_seen: NeverSeen = "exclude",
     ) -> None:
         for name, value in (("ee_weight", ee_weight), ("yaw_weight", yaw_weight), ("gripper_weight", gripper_weight)):
             if not value >= 0:
                 raise ValueError(f"{name} must be >= 0, got {value}")
         if hidden not in ("exclude", "last_seen"):
             raise ValueError(f"hidden must be 'exclude' or 'last_seen', got {hidden!r}")
+        if never_seen not in ("exclude", "inpaint"):
+            raise ValueError(f"never_seen must be 'exclude' or 'inpaint', got {never_seen!r}")
+        if never_seen != "exclude" and hidden != "last_seen":
+            raise ValueError(f"never_seen={never_seen!r} needs hidden='last_seen'")
         self.ee_weight = ee_weight
         self.yaw_weight = yaw_weight
         self.gripper_weight = gripper_weight
         self.steps = steps
         self.hidden = hidden
+        self.never_seen = never_seen
 
     @property
     def fills_hidden(self) -> bool:
@@ -91,6 +108,7 @@ class RobotAwareCost:
             hidden=config.hidden,
             yaw_weight=config.yaw_weight,
             gripper_weight=config.gripper_weight,
+            never_seen=config.never_seen,
         )
 
     def __call__(self, prediction: Prediction, goal: Goal) -> torch.Tensor:
@@ -111,7 +129,7 @@ class RobotAwareCost:
                 f"need masks [B, T, V, H, W] = {list(images.shape[:3] + images.shape[4:])}"
             )
         if self.fills_hidden:
-            prediction = fill_hidden_pixels(prediction)
+            prediction = fill_hidden_pixels(prediction, self.never_seen)
             images, masks = prediction.images, prediction.robot.masks
         steps = slice(-1, None) if self.steps == "last" else slice(None)
         images, excluded = images[:, steps], masks[:, steps].bool()

@@ -195,6 +195,47 @@ def test_hiding_the_object_under_the_robot_costs_with_last_seen_pixels():
     torch.testing.assert_close(cost[0], torch.tensor(2 / 16))
 
 
+def _hand_over_the_goal_case():
+    """The observed start hides the goal spot under the hand (never seen before); candidate 0 holds
+    still, candidate 1 moves the hand away and shows the table there, the object untouched. 4x4 pixels."""
+    prediction = make_prediction(torch.Generator().manual_seed(0), 2, 1, 1, 4, 4)
+    table = torch.full((1, 3, 4, 4), 0.5)
+    start = table.clone()
+    start[..., 0, 0] = 1.0  # the object at its start, in view
+    start[..., 3, 3] = 0.0  # the hand, over the goal spot
+    start_masks = torch.zeros(1, 4, 4, dtype=torch.bool)
+    start_masks[0, 3, 3] = True
+    prediction.start_images, prediction.start_masks = start, start_masks
+    moved_away = start.clone()
+    moved_away[..., 3, 3] = 0.5
+    prediction.images = torch.stack([start[None], moved_away[None]])
+    masks = torch.zeros(2, 1, 1, 4, 4, dtype=torch.bool)
+    masks[0, ..., 3, 3] = True  # the hand stays over the goal spot
+    prediction.robot.masks = masks
+    goal_image = table.clone()
+    goal_image[..., 3, 3] = 1.0
+    return prediction, Goal(images=(goal_image * 255).round().to(torch.uint8).movedim(1, -1))
+
+
+def test_a_hand_over_the_goal_at_the_start_makes_holding_still_cheapest_unless_never_seen_pixels_are_inpainted():
+    prediction, goal = _hand_over_the_goal_case()
+    excluded = RobotAwareCost(hidden="last_seen")(prediction, goal)
+    assert excluded[0] < excluded[1]  # holding still hides the goal spot's mismatch
+    inpainted = RobotAwareCost(hidden="last_seen", never_seen="inpaint")(prediction, goal)
+    # The hidden goal spot counts as the table around it, which is what moving away shows: a tie.
+    torch.testing.assert_close(inpainted[0], inpainted[1], atol=2e-3, rtol=0)
+    assert inpainted[0] > excluded[0]
+
+
+def test_never_seen_inpaint_needs_last_seen():
+    with pytest.raises(ValidationError, match="needs hidden: last_seen"):
+        RobotAwareCostConfig(never_seen="inpaint")
+    with pytest.raises(ValueError, match="needs hidden='last_seen'"):
+        RobotAwareCost(never_seen="inpaint")
+    with pytest.raises(ValueError, match="never_seen must be"):
+        RobotAwareCost(hidden="last_seen", never_seen="guess")
+
+
 def test_last_seen_without_a_start_frame_says_what_is_missing(data):
     prediction, goal = data
     prediction.start_images = None

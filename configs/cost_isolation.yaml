@@ -14,6 +14,7 @@ planner: {kind: cem, samples: 50, elites: 5, iterations: 3, horizon: 5, beta: 2.
 costs:
   ra: {kind: ra, ee_weight: 0.0}                                  # the paper's cost: robot pixels dropped
   ra_last_seen: {kind: ra, ee_weight: 0.0, hidden: last_seen}     # pixels under the robot keep their last visible value
+  ra_inpaint: {kind: ra, ee_weight: 0.0, hidden: last_seen, never_seen: inpaint}  # and those never seen take the start frame inpainted
   pixel: {kind: pixel}
 cameras:
   # The front camera zoomed onto the workspace (fovy 30 instead of 55): about 0.6 cm per pixel at the

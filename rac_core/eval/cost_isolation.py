@@ -55,6 +55,7 @@ def _default_costs() -> dict[str, dict[str, Any]]:
     return {
         "ra": {"kind": "ra", "ee_weight": 0.0},
         "ra_last_seen": {"kind": "ra", "ee_weight": 0.0, "hidden": "last_seen"},
+        "ra_inpaint": {"kind": "ra", "ee_weight": 0.0, "hidden": "last_seen", "never_seen": "inpaint"},
         "pixel": {"kind": "pixel"},
     }
 

@@ -39,7 +39,7 @@ def study(tmp_path_factory) -> tuple[CostIsolationConfig, Path, dict]:
 def test_writes_results_plot_report_and_episodes(study) -> None:
     config, out, results = study
     assert json.loads((out / "results.json").read_text()) == results
-    assert results["instances"] == 2 and set(results["costs"]) == {"ra", "ra_last_seen", "pixel"}
+    assert results["instances"] == 2 and set(results["costs"]) == {"ra", "ra_last_seen", "ra_inpaint", "pixel"}
     for name, r in results["costs"].items():
         assert r["episodes"] == 2 and len(r["final_distances"]) == 2 and len(r["success"]) == 2
         low, high = r["success_ci95"]
@@ -59,9 +59,9 @@ def test_writes_results_plot_report_and_episodes(study) -> None:
     assert results["costs"]["ra"]["seeds"] == results["costs"]["pixel"]["seeds"] == [0, 1]
     starts = {
         name: [json.loads((out / name / f"episode-{s:05d}.json").read_text())["start_distance"] for s in (0, 1)]
-        for name in ("ra", "ra_last_seen", "pixel")
+        for name in ("ra", "ra_last_seen", "ra_inpaint", "pixel")
     }
-    assert starts["ra"] == starts["ra_last_seen"] == starts["pixel"]  # the same instances
+    assert starts["ra"] == starts["ra_last_seen"] == starts["ra_inpaint"] == starts["pixel"]  # the same instances
     assert (out / "final_distances.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     report = (out / "report.md").read_text()
     assert "| ra |" in report and "| pixel |" in report and "final_distances" in report and "goal hidden" in report

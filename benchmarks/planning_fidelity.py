@@ -67,7 +67,7 @@ def controllers(config: Path, models: dict[str, Path]) -> dict[str, object]:
         kind = str(load_checkpoint(checkpoint).kind)
         world = {"kind": kind, "checkpoint": str(checkpoint), "action_dim": action_dim}
         if kind == "ra":
-            world["world_memory"] = bool(base["world_model"].get("world_memory", True)) if base["world_model"]["kind"] == "ra" else True
+            world["world_memory"] = bool(base["world_model"].get("world_memory", True))  # the config's, if it has an ra model
         out[name] = build({**base, "world_model": world})
     out["truth"] = build({**base, "world_model": {"kind": "simulator", "action_dim": action_dim}})
     return out

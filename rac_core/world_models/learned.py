@@ -97,8 +97,9 @@ class LearnedWorldModel:
         compile: :meth:`predict` runs the rollout through ``torch.compile`` (static shapes). Each new
             batch shape and thread count compiles once (1.5-2 minutes on 2 CPU cores; inductor keeps
             the result in its on-disk cache, so later processes take seconds), then plans 1.2-1.6x
-            faster per step on CPU (benchmarks/RESULTS.md). If compiling fails (no C++ compiler, say) it warns once and
-            goes on uncompiled. :meth:`predict_sequences` (evaluation, varying batches) stays eager.
+            faster per step on CPU (benchmarks/RESULTS.md). If compiling fails (no C++ compiler,
+            say) it warns once and goes on uncompiled. :meth:`predict_sequences` (evaluation,
+            varying batches) stays eager.
         stochastic: always True: SVG models can draw several futures (best-of-K evaluation).
     """
 

@@ -256,12 +256,12 @@ def _control(runner: StageRunner, config: TransferConfig, target: str, choice: C
 
     control = config.control
     assert control is not None
-    controller = _controller(config, target, choice, model, control.task, {"kind": choice.cost}, control.planner, [FRONT_VIEW], control.action_low,
+    controller = _controller(config, target, choice, model, control.task, choice.cost_section, control.planner, [FRONT_VIEW], control.action_low,
                              control.action_high)
     if translator is not None:
         _plan_through(controller, translator)
     task = "" if control.task_name == "push" else f"-{control.task_name}"  # push keeps the stage names it always had
-    return _run_control(runner, config, f"control-{target}-{choice.stage_model}-{choice.cost}{task}", controller, control.task_fields,
+    return _run_control(runner, config, f"control-{target}-{choice.stage_model}-{choice.stage_cost}{task}", controller, control.task_fields,
                         control.episodes, control.instance_seed, control.gifs, f"{target} {choice.label}{task.replace('-', ' ')}", model,
                         translator)
 
@@ -349,14 +349,14 @@ def _pick_place(runner: StageRunner, config: TransferConfig) -> tuple[list[dict[
                 model = models.get("vf_state" if translator else choice.world_model)
                 robot_term = {"ee_weight": pp.ee_weight, "yaw_weight": pp.yaw_weight, "gripper_weight": pp.gripper_weight}
                 accepted = _fields("cost", choice.cost)  # a cost with a robot term takes the section's weights
-                inner: dict[str, Any] = {"kind": choice.cost, **{k: v for k, v in robot_term.items() if k in accepted}}
+                inner: dict[str, Any] = {**{k: v for k, v in robot_term.items() if k in accepted}, **choice.cost_section}
                 cost = inner if views == 1 else {**pp.view_cost, "inner": inner}
                 gripper = {"binary_gripper": pp.binary_gripper, "gripper_at_deadline": pp.gripper_at_deadline}
                 controller = _controller(config, target, choice, model, "pick_place", cost, pp.planner, cameras[:views], pp.action_low, pp.action_high,
                                          gripper)
                 if translator is not None:
                     _plan_through(controller, translator)
-                name = f"control-{target}-{choice.world_model}-{choice.cost}-pick_place-{views}view"
+                name = f"control-{target}-{choice.world_model}-{choice.stage_cost}-pick_place-{views}view"
                 stage = _run_control(runner, config, name, controller, {"kind": "pick_place"}, pp.control_episodes, pp.instance_seed, pp.gifs,
                                      f"{target} {choice.label} pick-and-place, {views} view(s)", model, translator)
                 row = {"robot": target, "controller": choice.label, "views": views, "folder": str(stage.folder), **stage.result}

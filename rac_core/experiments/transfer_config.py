@@ -9,6 +9,7 @@ robots must be targets), so they live beside the TransferConfig that checks them
 
 from __future__ import annotations
 
+import re
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -117,6 +118,8 @@ class ControllerChoice(_Settings):
             ``cyclegan`` (the source VF+State model on the target's images translated into the source
             robot's look; needs the ``cyclegan`` section).
         cost: cost kind, ``ra`` (world pixels only) or ``pixel``.
+        cost_options: further fields of that cost's config, e.g. ``{hidden: last_seen, never_seen:
+            inpaint}`` for ``ra``; they show in the label, so two controllers may differ in them alone.
         pretraining: plan with the model trained on this ``mixes`` entry instead of the source
             robots (Table 3's multi-robot pretraining), e.g. ``[so101, ur5]``.
         finetuned: plan with the source model fine-tuned on the controlled robot (``finetune``).
@@ -126,9 +129,17 @@ class ControllerChoice(_Settings):
 
     world_model: str
     cost: str
+    cost_options: dict[str, Any] = Field(default_factory=dict)
     pretraining: list[str] | None = None
     finetuned: bool = False
     robots: list[str] | None = Field(None, min_length=1)
+
+    @field_validator("cost_options")
+    @classmethod
+    def _no_kind(cls, options: dict[str, Any]) -> dict[str, Any]:
+        if "kind" in options:
+            raise ValueError("the cost's kind is the controller's cost field, not a cost option")
+        return options
 
     def runs_on(self, robot: str) -> bool:
         """Whether this controller runs on ``robot``, one of its section's robots."""
@@ -142,7 +153,19 @@ class ControllerChoice(_Settings):
             model += f" ({'+'.join(self.pretraining)})"
         if self.finetuned:
             model += " (fine-tuned)"
-        return f"{model}/{COST_LABELS.get(self.cost, self.cost)}"
+        options = ", ".join(f"{name}: {value}" for name, value in self.cost_options.items())
+        return f"{model}/{COST_LABELS.get(self.cost, self.cost)}" + (f" ({options})" if options else "")
+
+    @property
+    def cost_section(self) -> dict[str, Any]:
+        """The cost's config section: ``{kind: cost, **cost_options}``."""
+        return {**self.cost_options, "kind": self.cost}
+
+    @property
+    def stage_cost(self) -> str:
+        """The cost part of the control stage's name, e.g. ``pixel``, ``ra+hidden=last_seen``."""
+        options = "".join(f"+{name}={value}" for name, value in self.cost_options.items())
+        return self.cost + re.sub(r"[^A-Za-z0-9_.=+-]", "_", options)
 
     @property
     def stage_model(self) -> str:
@@ -514,7 +537,7 @@ def _kind_problems(config: TransferConfig, registry: Registry) -> list[tuple[str
             continue
         problems += validate_component("planner", section.planner, registry, prefix=f"{name}.planner")[1]
         for i, choice in enumerate(section.controllers):
-            problems += _kind_only(validate_component("cost", {"kind": choice.cost}, registry, prefix=f"{name}.controllers.{i}.cost")[1])
+            problems += _cost_problems(choice, registry, f"{name}.controllers.{i}")
     if config.pick_place is not None:
         problems += _view_cost_problems(config.pick_place, registry)
         problems += _grasp_problems(config, registry)
@@ -562,8 +585,8 @@ def _view_cost_problems(pick_place: PickPlaceSettings, registry: Registry) -> li
     if "inner" not in registry.get("cost", kind).config_model.model_fields:
         return [("pick_place.view_cost.kind", f"cost {kind!r} takes no inner cost to score per view (e.g. multiview does)")]
     problems = []
-    for cost in dict.fromkeys(c.cost for c in pick_place.controllers):
-        problems += validate_component("cost", {**view_cost, "inner": {"kind": cost}}, registry, prefix="pick_place.view_cost")[1]
+    for choice in pick_place.controllers:
+        problems += validate_component("cost", {**view_cost, "inner": choice.cost_section}, registry, prefix="pick_place.view_cost")[1]
     return list(dict.fromkeys(problems))
 
 
@@ -585,6 +608,13 @@ def _grasp_problems(config: TransferConfig, registry: Registry) -> list[tuple[st
                 except GripperError as exc:
                     problems.append((path, str(exc)))
     return problems
+
+
+def _cost_problems(choice: ControllerChoice, registry: Registry, prefix: str) -> list[tuple[str, str]]:
+    """Problems of a controller's cost: its kind (named ``<prefix>.cost``) or its ``cost_options``."""
+    found = validate_component("cost", choice.cost_section, registry, prefix=prefix)[1]
+    return [(f"{prefix}.cost" if path == f"{prefix}.kind" else f"{prefix}.cost_options" + path.removeprefix(prefix), message)
+            for path, message in found]
 
 
 def _kind_only(problems: list[tuple[str, str]]) -> list[tuple[str, str]]:

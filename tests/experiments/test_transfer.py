@@ -57,6 +57,19 @@ def test_demo_runs_end_to_end_and_a_rerun_reuses_every_stage(tmp_path: Path, mon
     assert newest != report
     assert reused and all(reused.values())
 
+    # A controller that differs from RA/RA in its cost options alone gets its own row and episodes,
+    # with those options in its controller; every other stage is reused.
+    inpaint = {"world_model": "ra", "cost": "ra", "cost_options": {"hidden": "last_seen", "never_seen": "inpaint"}}
+    controllers = [{"world_model": "ra", "cost": "ra"}, inpaint, {"world_model": "vf_state", "cost": "pixel"}]
+    config.write_text(yaml.safe_dump({**TINY, "control": {**TINY["control"], "controllers": controllers}}))
+    _, options, reused = rerun_demo(config, runs)
+    labels = [row["controller"] for row in options["control"]]
+    assert labels == ["RA/RA", "RA/RA (hidden: last_seen, never_seen: inpaint)", "VF+State/Pixel"]
+    assert [name for name, was in reused.items() if not was] == ["control-franka-ra-ra+hidden=last_seen+never_seen=inpaint"]
+    stage = json.loads((Path(options["control"][1]["folder"]) / "stage.json").read_text())
+    assert stage["settings"]["controller"]["cost"] == {"kind": "ra", "hidden": "last_seen", "never_seen": "inpaint"}
+    config.write_text(yaml.safe_dump(TINY))
+
     # The paper's RA model, without the world memory: only the prediction table and the RA episodes change.
     config.write_text(yaml.safe_dump({**TINY, "world_memory": False}))
     _, plain, reused = rerun_demo(config, runs)

@@ -12,6 +12,11 @@ the truth), scoring them all with the controller's cost against the step's goal.
 * ``regret``: true cost of the model's best candidate above the true best, over the true median's
   distance from the true best (0: it picks the truly best; 1: as good as a median candidate).
 
+With ``--planned`` each controller also runs its planner at every state (the search, not just a
+ranking of random candidates: a search can find the candidates its model gets most wrong), and
+``plan regret`` is the true cost of the model's plan above that of the simulator's own plan, over
+the same distance (0: as good as planning with the truth; 1: as good as a median random candidate).
+
 Every model gets its own controller (its own world memory, filled from the replayed observations).
 
     python benchmarks/planning_fidelity.py --config configs/push_franka.yaml --reference runs/ra_ra \\
@@ -37,6 +42,7 @@ from rac_core.eval.control_runs import read_control_run
 from rac_core.training import load_checkpoint
 
 REPLAY_TOLERANCE_M = 1e-6
+PARAMETERLESS = ("static",)  # world-model kinds a --model may name instead of a checkpoint
 
 
 def ranks(values: torch.Tensor) -> torch.Tensor:
@@ -64,6 +70,9 @@ def controllers(config: Path, models: dict[str, Path]) -> dict[str, object]:
     action_dim = len(base["action"]["low"])
     out = {}
     for name, checkpoint in models.items():
+        if not checkpoint.is_file() and str(checkpoint) in PARAMETERLESS:  # e.g. static: the robot moves, the world does not
+            out[name] = build({**base, "world_model": {"kind": str(checkpoint), "action_dim": action_dim}})
+            continue
         kind = str(load_checkpoint(checkpoint).kind)
         world = {"kind": kind, "checkpoint": str(checkpoint), "action_dim": action_dim}
         if kind == "ra":
@@ -73,7 +82,14 @@ def controllers(config: Path, models: dict[str, Path]) -> dict[str, object]:
     return out
 
 
-def measure(config: Path, reference: Path, models: dict[str, Path], episodes: int, candidates: int) -> tuple[dict[str, dict[str, float]], int]:
+def plan_regret(planned: float, truth_planned: float, truth: torch.Tensor) -> float:
+    """True cost of a model's plan above the simulator's plan, over the median random candidate's
+    distance from the simulator's plan (``truth``: the true costs [n] of the random candidates)."""
+    return (planned - truth_planned) / max(float(truth.median()) - truth_planned, 1e-12)
+
+
+def measure(config: Path, reference: Path, models: dict[str, Path], episodes: int, candidates: int,
+            planned: bool = False) -> tuple[dict[str, dict[str, float]], int]:
     """Model -> mean of each figure over every replayed state; and the number of states."""
     built = controllers(config, models)
     truth = built["truth"]
@@ -97,10 +113,15 @@ def measure(config: Path, reference: Path, models: dict[str, Path], episodes: in
                 batch = low + (high - low) * torch.rand(candidates, horizon, len(low), generator=generator)
                 goal = goals[task.goal_index(step)]
                 now = observation.to_observation()
-                true_costs = built["truth"].objective(now, goal)(batch).double()
+                true_objective = truth.objective(now, goal)
+                true_costs = true_objective(batch).double()
+                truth_planned = float(true_objective(truth.plan(now, goal).plan[None])[0]) if planned else 0.0
                 for name in models:
                     costs = built[name].objective(now, goal)(batch).double()
                     scores[name].append(fidelity(costs, true_costs, k))
+                    if planned:
+                        model_plan = built[name].plan(now, goal).plan[None]
+                        scores[name][-1]["plan regret"] = plan_regret(float(true_objective(model_plan)[0]), truth_planned, true_costs)
                 observation = env.step(np.asarray(action, dtype=np.float64))
                 drift = abs(task.distance(observation, instance) - episode.distances[step])
                 if drift > REPLAY_TOLERANCE_M:
@@ -118,9 +139,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--config", type=Path, required=True, help="controller YAML: robot, cameras, cost, planner, action bounds")
     parser.add_argument("--reference", type=Path, required=True, help="a finished push run whose episodes are replayed")
-    parser.add_argument("--model", action="append", required=True, help="NAME=CHECKPOINT; repeat")
+    parser.add_argument("--model", action="append", required=True, help="NAME=CHECKPOINT, or NAME=static (the world unchanged, only the robot moves); repeat")
     parser.add_argument("--episodes", type=int, default=10, help="replay this many of the reference run's episodes (the first)")
     parser.add_argument("--candidates", type=int, default=100, help="candidates drawn per state")
+    parser.add_argument("--planned", action="store_true", help="also plan with every model and the simulator at each state (plan regret)")
     parser.add_argument("--append", type=Path, help="append the section to this markdown file")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -128,7 +150,7 @@ def main() -> None:
         models = named_paths(args.model, "--model")
     except ValueError as error:
         parser.error(str(error))
-    means, states = measure(args.config, args.reference, models, args.episodes, args.candidates)
+    means, states = measure(args.config, args.reference, models, args.episodes, args.candidates, args.planned)
     keys = list(next(iter(means.values())))
     lines = ["| model | " + " | ".join(keys) + " |", "|---|" + "---|" * len(keys)]
     lines += [f"| {name} | " + " | ".join(f"{m[key]:.3f}" for key in keys) + " |" for name, m in means.items()]

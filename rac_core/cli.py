@@ -513,7 +513,8 @@ def control_command(
     console.print(
         f"{out}: {summary['successes']}/{summary['episodes']} succeeded ({summary['success_rate']:.0%}, 95% CI "
         f"{low:.0%}-{high:.0%}); final distance mean {100 * summary['final_distance_mean']:.1f} cm; "
-        f"{summary['planning_seconds_per_action']:.2f} s planning per action",
+        f"{summary['planning_seconds_per_action']:.2f} s planning per action"
+        + (f"; {summary['stopped']} ended by the stop rule" if "stopped" in summary else ""),
         soft_wrap=True,
     )
 
@@ -539,7 +540,8 @@ def drive_command(
     moved = 100 * sum((a - b) ** 2 for a, b in zip(start[:3], end[:3])) ** 0.5
     console.print(
         f"{out}: {run.steps} action(s) on {run.driver} ({run.robot}), {run.clipped} clipped by the safety limits; "
-        f"end effector moved {moved:.1f} cm; {sum(run.planning_seconds) / max(run.steps, 1):.2f} s planning per action",
+        f"end effector moved {moved:.1f} cm; {sum(run.planning_seconds) / max(run.steps, 1):.2f} s planning per action"
+        + ("; the stop rule saw the goal reached" if run.status == "goal reached" else ""),
         soft_wrap=True,
     )
 

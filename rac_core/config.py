@@ -42,6 +42,7 @@ __all__ = [
     "CameraConfig",
     "ActionSpaceConfig",
     "ControllerConfig",
+    "StopConfig",
     "ConfigError",
     "load_config",
     "config_schema",
@@ -162,6 +163,19 @@ class ActionSpaceConfig(BaseModel):
         return len(self.low)
 
 
+class StopConfig(BaseModel):
+    """When the controller ends an episode before its last action (:mod:`rac_core.control.stopping`).
+
+    Attributes:
+        ratio: stop once the observed world error, robot pixels filled from the world memory, is at
+            most this fraction of the largest one observed for the current goal in the episode.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    ratio: float = Field(gt=0.0, lt=1.0)
+
+
 class ControllerConfig(BaseModel):
     """A whole visual MPC controller. Build it with :func:`rac_core.build`.
 
@@ -171,6 +185,7 @@ class ControllerConfig(BaseModel):
         action: action-space bounds the planner searches within.
         device: torch device, e.g. ``cpu`` or ``cuda:0`` (the syntax is checked, not that it exists).
         seed: random seed of planning, 0 to 2**32 - 1.
+        stop: end an episode once the camera sees the goal reached (None: run every action).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -183,7 +198,15 @@ class ControllerConfig(BaseModel):
     action: ActionSpaceConfig = Field(default_factory=ActionSpaceConfig)
     device: Device = "cpu"
     seed: Seed = 0
+    stop: StopConfig | None = None
 
+    def recorded(self) -> dict[str, Any]:
+        """The config as JSON data for run records; ``stop`` only when set, so that runs recorded
+        before it existed still resume."""
+        data = self.model_dump(mode="json")
+        if data.get("stop") is None:
+            data.pop("stop", None)
+        return data
 
 
 def _read(source: ConfigSource) -> tuple[dict[str, Any], str]:

@@ -9,6 +9,7 @@ import torch
 
 from rac_core.camera import Camera
 from rac_core.config import ControllerConfig
+from rac_core.control.stopping import GoalStop, observed_world_error
 from rac_core.protocols import ActionBounds, ContractError, Cost, Goal, Objective, Observation, Planner, RobotModel, WorldModel
 from rac_core.world_memory import WorldMemory
 
@@ -44,7 +45,8 @@ class Controller:
     With ``binary_gripper`` the gripper command (the 5th action dimension) is rounded to 0 or 1 in
     every candidate and in the executed plan; with ``gripper_at_deadline`` it keeps the observed
     command on every action but the last one before the goal is due, and that one holds the hand
-    still when it changes the command.
+    still when it changes the command. With ``config.stop`` set, :meth:`goal_reached` tells the
+    episode loop when the camera sees the goal reached (:mod:`rac_core.control.stopping`).
     """
 
     def __init__(
@@ -74,11 +76,33 @@ class Controller:
         self.binary_gripper = binary_gripper
         self.gripper_at_deadline = gripper_at_deadline
         self.world_memory: WorldMemory | None = None  # the episode's world so far; see rac_core.world_memory
+        self.stop = GoalStop(config.stop) if config is not None and config.stop is not None else None
+        self._stop_goal: Goal | None = None
 
     def reset(self) -> None:
-        """Start a new episode (drops the planner's warm start and the world memory)."""
+        """Start a new episode (drops the planner's warm start, the world memory and the errors the stop rule saw)."""
         self.planner.reset()
         self.world_memory = None
+        if self.stop is not None:
+            self.stop.reset()
+        self._stop_goal = None
+
+    def goal_reached(self, observation: Observation, goal: Goal) -> bool:
+        """Whether ``config.stop``'s rule ends the episode at ``observation`` (always False without
+        one). Call it once per observation, before :meth:`plan`; a new ``goal`` starts the rule afresh."""
+        if self.stop is None:
+            return False
+        if goal is not self._stop_goal:
+            self.stop.reset()
+            self._stop_goal = goal
+        self._check_images(observation.images, "observation")
+        self._check_images(goal.images, "goal")
+        masks = observation.robot_masks
+        if masks is None:
+            state = observation.robot_state
+            masks = self.robot.masks(state.joint_positions[None], state.gripper.reshape(1), self.cameras)[0]
+        # The memory before this observation: its hidden pixels take what was seen there earlier.
+        return self.stop.reached(observed_world_error(observation.images, masks, goal, self.world_memory))
 
     def close(self) -> None:
         """Release what the components hold (the ``simulator`` world model's renderer); idempotent."""

@@ -90,6 +90,8 @@ class EpisodeResult:
         evaluations: [T] candidate sequences scored per action.
         object_positions: [T + 1, 3] (x, y, z) of the task's object (object 0) from the start on,
             metres (empty in results written before it was recorded).
+        stopped_at: the action before which the controller's stop rule ended the episode (the
+            lists above then hold that many actions), or None when it ran every action.
     """
 
     task: str
@@ -104,6 +106,7 @@ class EpisodeResult:
     plan_costs: list[float] = field(default_factory=list)
     evaluations: list[int] = field(default_factory=list)
     object_positions: list[list[float]] = field(default_factory=list)
+    stopped_at: int | None = None
 
     @classmethod
     def from_json(cls, path: Path) -> "EpisodeResult":
@@ -116,7 +119,9 @@ class EpisodeResult:
 def run_episode(controller: Controller, env: TabletopEnv, task: Task, instance: TaskInstance) -> tuple[EpisodeResult, EpisodeFrames]:
     """Run ``task.steps`` closed-loop MPC steps from ``instance`` and report what happened.
 
-    A goal with a deadline (``task.actions_left``) is planned for up to its deadline only."""
+    A goal with a deadline (``task.actions_left``) is planned for up to its deadline only. With a
+    stop rule (``controller.config.stop``) the episode ends once the controller sees its last goal
+    reached."""
     controller.reset()
     observation = task.reset(env, instance)
     goals = task.goals(env, instance)
@@ -134,7 +139,11 @@ def run_episode(controller: Controller, env: TabletopEnv, task: Task, instance: 
     for step in range(task.steps):
         index = task.goal_index(step)
         follow_free_cores()  # other work on the machine may have started or stopped
-        plan = controller.plan(observation.to_observation(), goals[index], horizon=task.actions_left(step))
+        seen = observation.to_observation()
+        if index == len(goals) - 1 and controller.goal_reached(seen, goals[index]):
+            result.stopped_at = step
+            break
+        plan = controller.plan(seen, goals[index], horizon=task.actions_left(step))
         action = plan.action.detach().cpu().numpy().astype(np.float64)
         observation = env.step(action)
         frames.append(observation.images)
@@ -176,7 +185,7 @@ def run_episodes(
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {episodes}")
     if out is not None:
-        settings = {"task": task.name, "steps": task.steps, "seed": seed, "controller": controller.config.model_dump(mode="json") if controller.config else None}
+        settings = {"task": task.name, "steps": task.steps, "seed": seed, "controller": controller.config.recorded() if controller.config else None}
         claim_folder(out, settings, "episodes")
     results: list[EpisodeResult] = []
     columns = (TextColumn("{task.description}", markup=False), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
@@ -209,7 +218,7 @@ def summarise(results: list[EpisodeResult]) -> dict:
     """Success rate with its 95% Wilson interval, distances (metres; ``closest``: the object's nearest
     approach to its goal over the episode, the start included), planning time per action and,
     when the episodes recorded the object's positions, ``lifted``: episodes in which the object
-    rose ``LIFT_HEIGHT`` above its start."""
+    rose ``LIFT_HEIGHT`` above its start; ``stopped``: episodes a stop rule ended (only when one did)."""
     if not results:
         raise ValueError("no episode results to summarise")
     successes = sum(r.success for r in results)
@@ -217,6 +226,7 @@ def summarise(results: list[EpisodeResult]) -> dict:
     final = np.array([r.final_distance for r in results])
     seconds = np.array([s for r in results for s in r.planning_seconds] or [float("nan")])
     lifted = {} if not all(r.object_positions for r in results) else {"lifted": sum(_lifted(r) for r in results)}
+    stopped = {"stopped": sum(r.stopped_at is not None for r in results)} if any(r.stopped_at is not None for r in results) else {}
     return {
         "episodes": len(results),
         "successes": successes,
@@ -228,6 +238,7 @@ def summarise(results: list[EpisodeResult]) -> dict:
         "closest_distance_mean": float(np.mean([min([r.start_distance, *r.distances]) for r in results])),
         "planning_seconds_per_action": float(seconds.mean()),
         **lifted,
+        **stopped,
     }
 
 

@@ -258,6 +258,8 @@ def _control(runner: StageRunner, config: TransferConfig, target: str, choice: C
     assert control is not None
     controller = _controller(config, target, choice, model, control.task, choice.cost_section, control.planner, [FRONT_VIEW], control.action_low,
                              control.action_high)
+    if control.stop is not None:  # only then: stages without a stop rule keep their keys
+        controller["stop"] = control.stop.model_dump(mode="json")
     if translator is not None:
         _plan_through(controller, translator)
     task = "" if control.task_name == "push" else f"-{control.task_name}"  # push keeps the stage names it always had

@@ -14,7 +14,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from rac_core.config import validate_component
+from rac_core.config import StopConfig, validate_component
 from rac_core.registry import Registry
 from rac_core.training.trainer import MAX_BATCH_SIZE, MAX_STEPS, TrainConfig
 from rac_core.validation import Device, Finite, PositiveFinite, Seed, quote, validation_problems
@@ -209,6 +209,10 @@ class ControlSettings(_Settings):
         action_low, action_high: bounds of one (dx, dy) action, metres (finite, low <= high).
         gifs: write a GIF per episode.
         robots: the targets controlled (default: every target).
+        stop: every controller ends an episode once its camera sees the goal reached
+            (:class:`rac_core.config.StopConfig`); None runs every action (the paper's protocol).
+            The default ratio was chosen on the tuning instances 100-119 of the Franka and the UR5
+            (benchmarks/RESULTS.md, "Stopping at the goal").
     """
 
     task: str | dict[str, Any] = "push"
@@ -222,6 +226,7 @@ class ControlSettings(_Settings):
     gifs: bool = True
     robots: list[str] | None = None
     paper: dict[str, str] = Field(default_factory=dict)
+    stop: StopConfig | None = Field(default_factory=lambda: StopConfig(ratio=0.65))
 
     @field_validator("task")
     @classmethod

@@ -123,6 +123,8 @@ def write_transfer_report(results: TransferResults, folder: Path, title: str, mi
         header, rows = SUCCESS_HEADER, success_rows(results)
         caption = (f"{control.task_name}, {control.episodes} episodes per controller on the same instances "
                    f"({_instances(config, control.instance_seed, control.episodes)}); planner: {planner}")
+        if control.stop is not None:
+            caption += f"; every controller stops once its observed world error is {control.stop.ratio:g} of its largest"
         if control.paper:
             header = [*header, "paper"]
             rows = [[*cells, control.paper.get(row["controller"], "-")] for cells, row in zip(rows, results.control)]

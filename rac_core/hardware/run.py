@@ -39,7 +39,9 @@ class DriverRun:
         robot: the driver's robot.
         driver: the driver's class name, e.g. ``SafeDriver(SimulatedDriver)``.
         steps_requested: actions asked for.
-        status: ``completed``, ``interrupted`` (Ctrl-C) or ``failed: <error>``; ``running`` while it runs.
+        status: ``completed``, ``goal reached`` (the controller's stop rule ended the run before
+            ``steps_requested`` actions), ``interrupted`` (Ctrl-C) or ``failed: <error>``;
+            ``running`` while it runs.
         actions: [T, A] the controller's actions, as planned.
         sent: [T, A] what reached the arm: the driver's ``last_command`` after each command (a
             :class:`~rac_core.hardware.safety.SafeDriver`: the action after clipping), else the
@@ -115,7 +117,11 @@ def run_on_driver(controller: Controller, driver: RobotDriver, goal: Goal, steps
         observation = _observe(driver, record, frames)
         for _ in range(steps):
             follow_free_cores()  # other work on the machine may have started or stopped
-            plan = controller.plan(observation.to_observation(), goal)
+            seen = observation.to_observation()
+            if controller.goal_reached(seen, goal):
+                record.status = "goal reached"
+                break
+            plan = controller.plan(seen, goal)
             action = plan.action.detach().cpu().numpy().astype(np.float64)
             record.actions.append(action.tolist())
             record.planning_seconds.append(plan.seconds)
@@ -125,7 +131,8 @@ def run_on_driver(controller: Controller, driver: RobotDriver, goal: Goal, steps
             sent = getattr(driver, "last_command", None)
             record.sent.append((action if sent is None else np.asarray(sent)).astype(float).tolist())
             observation = _observe(driver, record, frames)
-        record.status = "completed"
+        if record.status == "running":
+            record.status = "completed"
     except KeyboardInterrupt as exc:
         failure, record.status = exc, "interrupted"
         raise

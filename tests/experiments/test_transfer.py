@@ -68,6 +68,18 @@ def test_demo_runs_end_to_end_and_a_rerun_reuses_every_stage(tmp_path: Path, mon
     assert [name for name, was in reused.items() if not was] == ["control-franka-ra-ra+hidden=last_seen+never_seen=inpaint"]
     stage = json.loads((Path(options["control"][1]["folder"]) / "stage.json").read_text())
     assert stage["settings"]["controller"]["cost"] == {"kind": "ra", "hidden": "last_seen", "never_seen": "inpaint"}
+
+    # The stop rule applies to every controller; without it (the paper's protocol) their episodes
+    # run again, every other stage is reused.
+    controller = json.loads((Path(results["control"][0]["folder"]) / "stage.json").read_text())["settings"]["controller"]
+    assert controller["stop"] == {"ratio": 0.65}
+    assert "stops once its observed world error is 0.65 of its largest" in md
+    config.write_text(yaml.safe_dump({**TINY, "control": {**TINY["control"], "stop": None}}))
+    latest, every_action, reused = rerun_demo(config, runs)
+    assert sorted(name for name, was in reused.items() if not was) == ["control-franka-ra-ra", "control-franka-vf_state-pixel"]
+    for row in every_action["control"]:
+        assert "stop" not in json.loads((Path(row["folder"]) / "stage.json").read_text())["settings"]["controller"]
+    assert "stops once" not in (latest / "report.md").read_text()
     config.write_text(yaml.safe_dump(TINY))
 
     # The paper's RA model, without the world memory: only the prediction table and the RA episodes change.

@@ -25,6 +25,8 @@ from rac_core.validation import SEED_MAX
         ({"train": {"extra": {"kl_weight": math.inf}}}, r"kl_weight: Input should be a finite number \(got inf\)"),
         ({"train": {"extra": {"n_futur": 4}}}, r"n_futur: Extra inputs are not permitted"),
         ({"collect": {"episodes": 10**9}}, "collect.episodes"),
+        ({"control": {"stop": {"ratio": 1.5}}}, "control.stop.ratio"),
+        ({"control": {"stop": {"fraction": 0.5}}}, "control.stop.fraction"),
         ({"samples": 10**6}, "samples"),
         ({"control": {"episodes": 10**9}}, "control.episodes"),
         ({"control": {"action_low": [-math.inf, -0.03]}}, "control.action_low.0"),

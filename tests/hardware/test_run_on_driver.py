@@ -91,6 +91,22 @@ def test_stop_is_called_when_the_controller_raises_mid_run(controller, tmp_path:
     assert record["status"] == "failed: RuntimeError: world model diverged" and len(record["sent"]) == 1
 
 
+def test_a_stop_rule_ends_the_run_before_the_next_action(controller, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    asked = []
+
+    def reached_on_the_third_look(observation, goal):
+        asked.append(observation.images.shape)
+        return len(asked) == 3
+
+    monkeypatch.setattr(controller, "goal_reached", reached_on_the_third_look)
+    with Stops(SimulatedDriver("franka")) as driver:
+        run = run_on_driver(controller, driver, driver.driver.goal(), steps=5, out=tmp_path)
+        assert driver.stops == 1
+    record = json.loads((tmp_path / RUN_JSON).read_text())
+    assert run.status == record["status"] == "goal reached" and len(asked) == 3
+    assert len(record["actions"]) == len(record["sent"]) == 2 and len(record["ee_poses"]) == 3
+
+
 def test_stop_is_called_on_ctrl_c(controller, tmp_path: Path) -> None:
     class InterruptedArm(Stops):
         def command(self, action):

@@ -10,3 +10,4 @@ cameras:
 action: {low: [-0.03, -0.03], high: [0.03, 0.03]}
 device: cpu
 seed: 0
+# stop: {ratio: 0.65}   # end an episode once the camera sees the goal reached (the experiments' default; docs/config.md)

@@ -32,6 +32,7 @@ from typing import Any
 from pydantic import BaseModel, Field
 from rich.console import Console
 
+from rac_core.config import StopConfig
 from rac_core.experiments.stages import Stage, StageRunner
 from rac_core.experiments.transfer_config import MODEL_LABELS, ROBOT_AWARE_FIELDS, ControllerChoice, TransferConfig, VariantColumn
 from rac_core.world_models.svg import VARIANTS
@@ -67,8 +68,8 @@ class TransferResults(BaseModel):
 def run_transfer(config: TransferConfig, stages_root: Path, console: Console | None = None) -> TransferResults:
     """Run (or reuse) every stage of ``config`` under ``stages_root`` and return the results."""
     runner = StageRunner(stages_root, console)
-    evaluated = _unique([*config.source, *config.targets])
-    train_data = {robot: _collect(runner, config, robot, None, "train") for robot in _unique([*config.source, *(robot for mix in config.mixes for robot in mix)])}
+    evaluated = list(dict.fromkeys([*config.source, *config.targets]))
+    train_data = {robot: _collect(runner, config, robot, None, "train") for robot in dict.fromkeys([*config.source, *(robot for mix in config.mixes for robot in mix)])}
     eval_data = {robot: _collect(runner, config, robot, None, "eval") for robot in evaluated}
     for column in config.variants:
         eval_data[column.name] = _collect(runner, config, column.robot, column, "eval")
@@ -257,9 +258,7 @@ def _control(runner: StageRunner, config: TransferConfig, target: str, choice: C
     control = config.control
     assert control is not None
     controller = _controller(config, target, choice, model, control.task, choice.cost_section, control.planner, [FRONT_VIEW], control.action_low,
-                             control.action_high)
-    if control.stop is not None:  # only then: stages without a stop rule keep their keys
-        controller["stop"] = control.stop.model_dump(mode="json")
+                             control.action_high, stop=control.stop)
     if translator is not None:
         _plan_through(controller, translator)
     task = "" if control.task_name == "push" else f"-{control.task_name}"  # push keeps the stage names it always had
@@ -277,9 +276,10 @@ def _plan_through(controller: dict[str, Any], translator: Stage) -> None:
 
 def _controller(config: TransferConfig, target: str, choice: ControllerChoice, model: Stage | None, task_name: str | dict[str, Any],
                 cost: dict[str, Any], planner: dict[str, Any], cameras: list, low: tuple[float, ...], high: tuple[float, ...],
-                gripper: dict[str, bool] | None = None) -> dict[str, Any]:
+                gripper: dict[str, bool] | None = None, stop: StopConfig | None = None) -> dict[str, Any]:
     """The controller config of ``choice`` on ``target`` for the task ``task_name`` (its kind, or its
-    fields with ``kind``) (``rac_core.build`` input); ``gripper``: the action space's gripper options that are on."""
+    fields with ``kind``) (``rac_core.build`` input); ``gripper``: the action space's gripper options
+    that are on; ``stop``: the stop rule, given only when set, so stages without one keep their keys."""
     world_model: dict[str, Any] = {"kind": choice.world_model, "action_dim": len(low)}
     if model is not None:
         world_model["checkpoint"] = model.result["checkpoint"]
@@ -297,6 +297,7 @@ def _controller(config: TransferConfig, target: str, choice: ControllerChoice, m
         "action": {"low": list(low), "high": list(high), **{name: True for name, on in (gripper or {}).items() if on}},
         "device": config.train.device,
         "seed": config.seed,
+        **({} if stop is None else {"stop": stop.model_dump(mode="json")}),
     }
 
 
@@ -389,10 +390,6 @@ def _collect_grasping(runner: StageRunner, config: TransferConfig, robot: str, c
         return {"episodes": result.episodes, "frames": result.frames}
 
     return runner.run(f"collect-{robot}-pick_place" + (f"{count}" if episodes else ""), settings, collect_episodes)
-
-
-def _unique(items: list[str]) -> list[str]:
-    return list(dict.fromkeys(items))
 
 
 def _fields(component: str, kind: str) -> dict[str, Any]:

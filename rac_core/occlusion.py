@@ -64,11 +64,7 @@ def fill_hidden_pixels(prediction: Prediction, never_seen: NeverSeen = "exclude"
     start, start_masks = start.to(images.device, images.dtype), start_masks.to(masks.device).bool()
     memory = prediction.start_memory
     if memory is not None:
-        if tuple(memory.known.shape) != tuple(start_masks.shape):
-            raise ValueError(f"Prediction.start_memory holds [V, H, W] = {list(memory.known.shape)}, expected {list(start_masks.shape)}")
-        remembered = start_masks & memory.known.to(start_masks.device)
-        start = torch.where(remembered.unsqueeze(1), memory.colours.to(start), start)
-        start_masks = start_masks & ~remembered
+        start, start_masks = memory.fill(start, start_masks, "Prediction.start_memory")
     if never_seen == "inpaint" and bool(start_masks.any()):
         keep = (~start_masks).unsqueeze(1).to(start.dtype)  # [V, 1, H, W]
         start = torch.where(start_masks.unsqueeze(1), push_pull_inpaint(start, keep), start)

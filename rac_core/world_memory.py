@@ -76,6 +76,19 @@ class WorldMemory:
         """The memory of view ``v`` alone (V = 1)."""
         return WorldMemory(self.colours[v : v + 1], self.known[v : v + 1])
 
+    def fill(self, images: torch.Tensor, hidden: torch.Tensor, what: str = "world memory") -> tuple[torch.Tensor, torch.Tensor]:
+        """Hidden pixels of ``images [V, 3, H, W]`` (float) filled with their remembered colour:
+        (the filled images, ``hidden [V, H, W]`` bool left where nothing is remembered).
+
+        Raises:
+            ValueError: the memory's [V, H, W] is not that of ``hidden`` (``what`` names the memory).
+        """
+        if tuple(self.known.shape) != tuple(hidden.shape):
+            raise ValueError(f"{what} holds [V, H, W] = {list(self.known.shape)}, expected {list(hidden.shape)}")
+        remembered = hidden & self.known.to(hidden.device)
+        filled = torch.where(remembered.unsqueeze(1), self.colours.to(images), images)
+        return filled, hidden & ~remembered
+
     def update(self, images: torch.Tensor, robot_masks: torch.Tensor, margin: int = MEMORY_MARGIN) -> "WorldMemory":
         """The memory after one more frame: ``images`` [V, H, W, 3] uint8 with ``robot_masks`` [V, H, W] bool."""
         if tuple(images.shape[:-1]) != (self.views, *self.colours.shape[2:]) or tuple(robot_masks.shape) != tuple(images.shape[:-1]):

@@ -55,3 +55,18 @@ def test_bad_shapes_are_refused_with_what_was_given() -> None:
         WorldMemory.empty(V, H, W).update(images[0, :1], masks[0, :1])
     with pytest.raises(ValueError, match="bool known"):
         WorldMemory(torch.zeros(V, 3, H, W), torch.zeros(V, H, W))
+
+
+def test_fill_takes_the_remembered_colour_only_where_it_is_known() -> None:
+    images, masks = frames()
+    memory = WorldMemory.from_frames(images[:1], masks[:1], margin=0)
+    now = torch.rand(V, 3, H, W)
+    hidden = torch.zeros(V, H, W, dtype=torch.bool)
+    hidden[:, 3:9, 2:12] = True  # partly where the first frame's robot stood, never seen
+    filled, left = memory.fill(now, hidden)
+    assert torch.equal(left, hidden & ~memory.known)
+    remembered = hidden & memory.known
+    assert torch.equal(filled.permute(0, 2, 3, 1)[remembered], memory.colours.permute(0, 2, 3, 1)[remembered])
+    assert torch.equal(filled.permute(0, 2, 3, 1)[~remembered], now.permute(0, 2, 3, 1)[~remembered])
+    with pytest.raises(ValueError, match=r"Prediction.start_memory holds \[V, H, W\] = \[2, 12, 16\]"):
+        memory.fill(now[:, :, :4], hidden[:, :4], "Prediction.start_memory")

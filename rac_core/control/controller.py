@@ -97,12 +97,9 @@ class Controller:
             self._stop_goal = goal
         self._check_images(observation.images, "observation")
         self._check_images(goal.images, "goal")
-        masks = observation.robot_masks
-        if masks is None:
-            state = observation.robot_state
-            masks = self.robot.masks(state.joint_positions[None], state.gripper.reshape(1), self.cameras)[0]
+        observation = self._with_masks(observation)
         # The memory before this observation: its hidden pixels take what was seen there earlier.
-        return self.stop.reached(observed_world_error(observation.images, masks, goal, self.world_memory))
+        return self.stop.reached(observed_world_error(observation.images, observation.robot_masks, goal, self.world_memory))
 
     def close(self) -> None:
         """Release what the components hold (the ``simulator`` world model's renderer); idempotent."""
@@ -125,10 +122,7 @@ class Controller:
             raise ValueError(f"horizon must be at least 1 action, got {horizon}")
         self._check_images(observation.images, "observation")
         self._check_images(goal.images, "goal")
-        if observation.robot_masks is None:
-            state = observation.robot_state
-            masks = self.robot.masks(state.joint_positions[None], state.gripper.reshape(1), self.cameras)[0]
-            observation = replace(observation, robot_masks=masks)
+        observation = self._with_masks(observation)
         if observation.world_memory is None:
             observation = replace(observation, world_memory=self._remember(observation))
         gripper = observation.robot_state.gripper
@@ -187,6 +181,14 @@ class Controller:
     def act(self, observation: Observation, goal: Goal) -> torch.Tensor:
         """The action ``[A]`` to execute now."""
         return self.plan(observation, goal).action
+
+    def _with_masks(self, observation: Observation) -> Observation:
+        """``observation`` with its robot masks, rendered by P_r from its joints where it has none."""
+        if observation.robot_masks is not None:
+            return observation
+        state = observation.robot_state
+        masks = self.robot.masks(state.joint_positions[None], state.gripper.reshape(1), self.cameras)[0]
+        return replace(observation, robot_masks=masks)
 
     def _remember(self, observation: Observation) -> WorldMemory:
         """:attr:`world_memory` updated with the world pixels of ``observation`` (images and robot masks)."""

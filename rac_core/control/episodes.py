@@ -226,7 +226,7 @@ def summarise(results: list[EpisodeResult]) -> dict:
     final = np.array([r.final_distance for r in results])
     seconds = np.array([s for r in results for s in r.planning_seconds] or [float("nan")])
     lifted = {} if not all(r.object_positions for r in results) else {"lifted": sum(_lifted(r) for r in results)}
-    stopped = {"stopped": sum(r.stopped_at is not None for r in results)} if any(r.stopped_at is not None for r in results) else {}
+    stopped = sum(r.stopped_at is not None for r in results)
     return {
         "episodes": len(results),
         "successes": successes,
@@ -238,7 +238,7 @@ def summarise(results: list[EpisodeResult]) -> dict:
         "closest_distance_mean": float(np.mean([min([r.start_distance, *r.distances]) for r in results])),
         "planning_seconds_per_action": float(seconds.mean()),
         **lifted,
-        **stopped,
+        **({"stopped": stopped} if stopped else {}),
     }
 
 

@@ -50,11 +50,7 @@ def observed_world_error(images: torch.Tensor, robot_masks: torch.Tensor, goal: 
         raise ValueError(f"robot masks have shape {tuple(robot_masks.shape)}, expected [V, H, W] = {list(shape)}")
     observed, hidden = to_model(images), robot_masks.bool()  # [V, 3, H, W], [V, H, W]
     if memory is not None:
-        if tuple(memory.known.shape) != shape:
-            raise ValueError(f"world memory holds [V, H, W] = {list(memory.known.shape)}, expected {list(shape)}")
-        remembered = hidden & memory.known
-        observed = torch.where(remembered[:, None], memory.colours.to(observed), observed)
-        hidden = hidden & ~remembered
+        observed, hidden = memory.fill(observed, hidden)
     if goal.exclusion_mask is not None:
         if tuple(goal.exclusion_mask.shape) != shape:
             raise ValueError(f"goal exclusion_mask has shape {tuple(goal.exclusion_mask.shape)}, expected [V, H, W] = {list(shape)}")

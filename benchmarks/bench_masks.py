@@ -6,7 +6,8 @@ side, :func:`~rac_core.testing.robots.contract_cameras`). Three renderers are ti
 
 * MuJoCo: :class:`~rac_core.robot.masks.MujocoMaskRenderer`, robot-only segmentation (one render per view);
 * torch: :class:`~rac_core.robot.mask_renderer.TorchMaskRenderer` at the robot's defaults, joints in
-  (forward kinematics included);
+  (forward kinematics included); on the CPU twice, with its compiled scan (the default there) and with
+  the batched torch scan a GPU runs;
 * old torch (``--old-ref``): the point-splatting ``TorchMaskRenderer`` as of that git commit (read with
   ``git show``), at the spacing the robot's spec had there.
 
@@ -47,6 +48,7 @@ from _sections import cpu_name  # noqa: E402
 from rac_core.build import registered_spec
 from rac_core.camera import Camera  # noqa: E402
 from rac_core.robot.arm import ArmRobot  # noqa: E402
+from rac_core.robot.mask_renderer import TorchMaskRenderer  # noqa: E402
 from rac_core.robot.masks import MujocoMaskRenderer  # noqa: E402
 from rac_core.robot.mujoco_model import robot_scene  # noqa: E402
 from rac_core.testing.robots import contract_views, data_masks, mask_iou, random_joints  # noqa: E402
@@ -93,10 +95,14 @@ def bench_robot(name: str, args: argparse.Namespace) -> list[str]:
     scene = robot_scene(spec, cameras, variant)
     mujoco_renderer = MujocoMaskRenderer(scene.model, scene.ids, cameras)
     new = arm.renderer(cameras)
-    runs: dict[str, Callable[[], np.ndarray]] = {
-        "MuJoCo segmentation": lambda: mujoco_renderer.render(q_np, g_np),
-        "torch rasteriser": lambda: new.render_joints(q_t, g_t).cpu().numpy(),
-    }
+    runs: dict[str, Callable[[], np.ndarray]] = {"MuJoCo segmentation": lambda: mujoco_renderer.render(q_np, g_np)}
+    if new.scan == "compiled":
+        # The same rasteriser with its batched torch scan, the one a GPU runs: the side-by-side baseline.
+        batched = TorchMaskRenderer(spec, cameras, variant, tolerance_px=arm.mask_tolerance_px, scan="torch")
+        runs["torch rasteriser, compiled scan"] = lambda: new.render_joints(q_t, g_t).numpy()
+        runs["torch rasteriser, torch scan"] = lambda: batched.render_joints(q_t, g_t).numpy()
+    else:
+        runs["torch rasteriser"] = lambda: new.render_joints(q_t, g_t).cpu().numpy()
     old_spacing = None
     if args.old_ref:
         old, old_spacing = old_renderer(args.old_ref, arm, cameras)

@@ -15,7 +15,8 @@ edge (the tests measure IoU 1.000); the simplification trades a little of that f
 
 Rendering B configurations for one camera is one batched matmul per link for its vertices and one for
 its faces' facing, gathers over the mesh edges, a scatter of the silhouette edges' column crossings and
-a running sum down the columns.
+a running sum down the columns; on the CPU the same steps run as one compiled loop per configuration
+(``scan="compiled"``, :mod:`~rac_core.robot.raster_scan`), about twice as fast.
 """
 
 from __future__ import annotations
@@ -84,10 +85,12 @@ class TorchMaskRenderer:
             the depth is returned in them.
         chunk_size: configurations per pass: ~1000 amortise the per-call overhead of torch on CPU; the
             work buffers grow with it (about 25 MB per 1000 at 64 x 48).
+        scan: the rasteriser's silhouette scan (:class:`~rac_core.robot.raster.SilhouetteRasteriser`):
+            ``compiled`` (CPU only) or ``torch``; None picks ``compiled`` on the CPU.
 
     Raises:
         ValueError: no camera, cameras of different resolutions or repeated names, a negative
-            tolerance, a non-positive supersample, near plane or chunk size.
+            tolerance, a non-positive supersample, near plane or chunk size, a compiled scan off the CPU.
     """
 
     def __init__(
@@ -102,6 +105,7 @@ class TorchMaskRenderer:
         device: torch.device | str = "cpu",
         dtype: torch.dtype = torch.float32,
         chunk_size: int = 1024,
+        scan: Literal["compiled", "torch"] | None = None,
     ) -> None:
         if not cameras:
             raise ValueError("at least one camera is needed")
@@ -128,6 +132,7 @@ class TorchMaskRenderer:
         (self.height, self.width), = sizes
         self.supersample, self.near, self.chunk_size = supersample, near, chunk_size
         self.device, self.dtype = torch.device(device), dtype
+        self.scan: Literal["compiled", "torch"] = scan or ("compiled" if self.device.type == "cpu" else "torch")
         self._work_dtype = torch.float64 if dtype == torch.float64 else torch.float32
         self._kinematics: Kinematics | None = None
 
@@ -148,7 +153,7 @@ class TorchMaskRenderer:
             tolerance = round(tolerance_px * depth / float(min(camera.K[0, 0], camera.K[1, 1])), 6)  # metres
             if tolerance not in by_tolerance:
                 meshes = [decimated(*mesh, tolerance) for mesh in welded]
-                by_tolerance[tolerance] = SilhouetteRasteriser(meshes, self.device, self._work_dtype)
+                by_tolerance[tolerance] = SilhouetteRasteriser(meshes, self.device, self._work_dtype, self.scan)
             self._rasterisers.append(by_tolerance[tolerance])
             projection = to_samples @ camera.K @ camera.world_to_camera[:3]
             self._projections.append(torch.as_tensor(projection, dtype=self._work_dtype, device=self.device))

@@ -36,8 +36,11 @@ algorithm over shared tensors, with the invariants described above.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -93,12 +96,16 @@ class SilhouetteRasteriser:
             Any triangle soup works; shared edges (welded vertices) make it fast.
         device: where the tables live and the work happens.
         dtype: float32 or float64.
+        scan: how the silhouette edges are scanned: ``compiled``, one compiled loop per pose
+            (:mod:`~rac_core.robot.raster_scan`, CPU only, several times faster there), or ``torch``, batched
+            tensor operations on any device. None picks ``compiled`` on the CPU, else ``torch``. Both give
+            the same masks up to rounding at samples on an edge; :meth:`depth` is torch's either way.
 
     It keeps its work buffers between calls (fresh ones of these sizes cost more in page faults than the
     work on them), so one instance must not be used by two threads at once.
 
     Raises:
-        ValueError: no mesh, faces out of range, or another dtype.
+        ValueError: no mesh, faces out of range, another dtype, or a compiled scan off the CPU.
     """
 
     def __init__(
@@ -106,12 +113,18 @@ class SilhouetteRasteriser:
         meshes: Sequence[tuple[np.ndarray, np.ndarray]],
         device: torch.device | str = "cpu",
         dtype: torch.dtype = torch.float32,
+        scan: Literal["compiled", "torch"] | None = None,
     ) -> None:
         if not meshes:
             raise ValueError("at least one mesh is needed")
         if dtype not in (torch.float32, torch.float64):
             raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
         self.device, self.dtype = torch.device(device), dtype
+        if scan is None:
+            scan = "compiled" if self.device.type == "cpu" else "torch"
+        if scan not in ("compiled", "torch") or (scan == "compiled" and self.device.type != "cpu"):
+            raise ValueError(f"scan must be 'compiled' (CPU only) or 'torch', got {scan!r} on {self.device}")
+        self.scan: Literal["compiled", "torch"] = scan
         meshes = [
             (np.asarray(vertices, dtype=np.float64).reshape(-1, 3), np.asarray(faces, dtype=np.int64).reshape(-1, 3))
             for vertices, faces in meshes
@@ -166,6 +179,24 @@ class SilhouetteRasteriser:
         self._pair_rows = as_long(rows[~multi][:, :2].T.copy())  # [2, E2]
         self._multi_rows = as_long(rows[multi].T.copy())  # [K, E_m]
         self.num_edges, self.num_pair_edges = len(i), int((~multi).sum())
+        # The compiled scan's tables: the same geometry as arrays, the edges' faces as ids with +1 / -1 for
+        # a face running i -> j / j -> i (pads: face T, never drawn, with 0).
+        ordered = refs[order]
+        np_dtype = np.float32 if dtype == torch.float32 else np.float64
+        self._scan_tables = (
+            np.concatenate([mesh[0] for mesh in meshes]).astype(np_dtype),
+            np.array([0] + [sl.stop for sl in self._vertex_slices], dtype=np.int64),
+            torch.cat(self._planes).cpu().numpy(),
+            np.concatenate(faces_all).astype(np.int64).reshape(-1, 3),
+            np.array([0] + [sl.stop for sl in self._face_slices], dtype=np.int64),
+            self._centres.cpu().numpy(),
+            self._radii.cpu().numpy(),
+            i[order].astype(np.int64),
+            j[order].astype(np.int64),
+            np.where(ordered >= 0, ordered, np.where(ordered == _NO_FACE, T, -ordered - 1)).astype(np.int64),
+            np.where(ordered == _NO_FACE, 0, np.where(ordered >= 0, 1, -1)).astype(np.int8),
+            self.num_pair_edges,
+        )
         self._buffers: dict[str, torch.Tensor] = {}
         self._clean = False  # whether the kept difference buffer is all zero
 
@@ -205,6 +236,9 @@ class SilhouetteRasteriser:
         b = pixel_from_link.shape[-1]
         if out is None:
             out = torch.empty(b, H, W, dtype=torch.bool, device=self.device)
+        if self.scan == "compiled":
+            self._compiled_masks(pixel_from_link.numpy(), eye_in_link.numpy(), near, g, out.numpy())
+            return out
         # Poses padded to a power of two (at least 8, a word of bytes): flat indices split into (edge, pose)
         # by shifts.
         bits = max(b - 1, 7).bit_length()
@@ -294,6 +328,27 @@ class SilhouetteRasteriser:
             inside = (pixels.to(torch.int16).mul_(2) >= g * g).view(torch.uint8)
         out.view(torch.uint8).copy_(inside[:, :b].transpose(0, 1))  # [b, H, W] from [H, b, W]: contiguous W rows
         return out
+
+    def _compiled_masks(self, pixel_from_link: np.ndarray, eye_in_link: np.ndarray, near: float, g: int, out: np.ndarray) -> None:
+        """:meth:`masks` by :func:`~rac_core.robot.raster_scan.render_masks`, its poses split over as many
+        threads as torch may use (the kernel releases the GIL and keeps its buffers to itself)."""
+        from rac_core.robot.raster_scan import render_masks  # compiled on first use, cached on disk
+
+        near_array = np.array([near], dtype=self._scan_tables[0].dtype)
+        b = out.shape[0]
+        workers = max(1, min(torch.get_num_threads(), b // _POSES_PER_THREAD))
+        if workers == 1:
+            render_masks(pixel_from_link, eye_in_link, *self._scan_tables, near_array, g, out)
+            return
+        bounds = np.linspace(0, b, workers + 1).astype(int)
+        parts = [
+            _thread_pool().submit(
+                render_masks, pixel_from_link[..., lo:hi], eye_in_link[..., lo:hi], *self._scan_tables, near_array, g, out[lo:hi]
+            )
+            for lo, hi in zip(bounds[:-1], bounds[1:])
+        ]
+        for part in parts:
+            part.result()
 
     def _zeros(self, numel: int) -> torch.Tensor:
         """The kept difference buffer's first ``numel`` entries, all zero (a fresh one if it is missing,
@@ -437,6 +492,18 @@ class SilhouetteRasteriser:
         corners = H.view(-1)[(ids[:, :, None] * 3 + torch.arange(3, device=ids.device)) * b + pose[:, None, None]]
         outline, outline_ids = _clip_near(corners, ids, near)
         return outline, outline_ids, kept, pose
+
+
+_POSES_PER_THREAD = 64  # a 2-way hand-off costs ~70 us here, 64 masks 0.3-1.6 ms
+_pool: ThreadPoolExecutor | None = None
+
+
+def _thread_pool() -> ThreadPoolExecutor:
+    """The process's threads for the compiled scan, started on first use."""
+    global _pool
+    if _pool is None:
+        _pool = ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="rac-raster")
+    return _pool
 
 
 _NO_FACE = -(2**62)  # face reference of a missing second face

@@ -1,5 +1,6 @@
 """The triangle rasteriser behind the torch robot masks: exact against a brute-force reference and the
-simulator's data masks, and the shipped robots' planning masks against the data masks."""
+simulator's data masks, its compiled and torch scans alike, and the shipped robots' planning masks against
+the data masks."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from rac_core.sim.scene import SceneConfig, build_scene
 from rac_core.testing.robots import contract_views, data_masks, mask_iou, random_joints
 
 NEAR = 0.05
+SCANS = ["compiled", "torch"]
 
 
 def camera_frame_inputs(K: np.ndarray, b: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
@@ -56,7 +58,8 @@ def brute_force(triangles: np.ndarray, K: np.ndarray, H: int, W: int, near: floa
     return covered.reshape(H, W), clear.reshape(H, W)
 
 
-def test_triangles_match_a_brute_force_reference() -> None:
+@pytest.mark.parametrize("scan", SCANS)
+def test_triangles_match_a_brute_force_reference(scan: str) -> None:
     """Loose triangles (each its own outline, half of them seen from behind), some crossing the near
     plane, some behind the camera, some partly out of view: the covered pixel centres are exactly the
     ray-cast ones."""
@@ -67,7 +70,7 @@ def test_triangles_match_a_brute_force_reference() -> None:
     triangles = centres[:, None] + rng.normal(0.0, 0.25, (60, 3, 3))
     vertices = triangles.reshape(-1, 3)
     faces = np.arange(len(vertices)).reshape(-1, 3)
-    rasteriser = SilhouetteRasteriser([(vertices, faces)], dtype=torch.float64)
+    rasteriser = SilhouetteRasteriser([(vertices, faces)], dtype=torch.float64, scan=scan)
     masks = rasteriser.masks(*camera_frame_inputs(K), (H, W), NEAR)[0].numpy()
     truth, clear = brute_force(triangles, K, H, W, NEAR)
     assert (vertices[:, 2] < NEAR).any() and (vertices[:, 2] < 0).any(), "the test needs triangles crossing the plane"
@@ -75,7 +78,8 @@ def test_triangles_match_a_brute_force_reference() -> None:
     assert np.array_equal(masks[clear], truth[clear])
 
 
-def test_closed_meshes_match_a_brute_force_reference() -> None:
+@pytest.mark.parametrize("scan", SCANS)
+def test_closed_meshes_match_a_brute_force_reference(scan: str) -> None:
     """Welded closed meshes (shared edges whose steps cancel) and an open fan, seen from many sides."""
     H, W = 24, 32
     K = np.array([[28.0, 0.0, (W - 1) / 2], [0.0, 28.0, (H - 1) / 2], [0.0, 0.0, 1.0]])
@@ -96,7 +100,7 @@ def test_closed_meshes_match_a_brute_force_reference() -> None:
             soup.append(shape @ q.T + [rng.uniform(-0.5, 0.5), rng.uniform(-0.4, 0.4), rng.uniform(0.9, 1.6)])
         meshes = [weld(shape) for shape in soup]  # drops the sphere's collapsed triangles at its poles
         assert sum(len(f) for _, f in meshes) > 0.9 * sum(len(shape) for shape in soup)
-        rasteriser = SilhouetteRasteriser(meshes, dtype=torch.float64)
+        rasteriser = SilhouetteRasteriser(meshes, dtype=torch.float64, scan=scan)
         L = len(meshes)
         pixel_from_link, eye = camera_frame_inputs(K)
         masks = rasteriser.masks(pixel_from_link.expand(L, -1, -1, -1).contiguous(), eye.expand(L, -1, -1).contiguous(), (H, W), NEAR)
@@ -120,7 +124,8 @@ def test_masks_are_the_data_masks_with_mujocos_meshes() -> None:
     assert (masks != truth).mean() < 2e-4
 
 
-def test_a_camera_inside_the_arms_reach_clips_at_the_near_plane() -> None:
+@pytest.mark.parametrize("scan", SCANS)
+def test_a_camera_inside_the_arms_reach_clips_at_the_near_plane(scan: str) -> None:
     """A view from within the arm's reach: links pass through the near plane and behind the camera; the
     clipped masks still match the simulator's at its near plane."""
     spec, variant = registered_spec("franka")
@@ -132,7 +137,7 @@ def test_a_camera_inside_the_arms_reach_clips_at_the_near_plane() -> None:
     q = random_joints(arm.kinematics, 40, seed=23)
     q_gripper = arm.gripper_joints(torch.zeros(40, dtype=torch.float64))
     truth = data_masks(spec, variant, [view], q.numpy(), q_gripper.numpy())
-    renderer = TorchMaskRenderer(spec, [camera], variant, tolerance_px=0, near=near)
+    renderer = TorchMaskRenderer(spec, [camera], variant, tolerance_px=0, near=near, scan=scan)
     masks = renderer.render_joints(q, q_gripper).numpy()
     depth = {
         link: pose[:, :3, 3].numpy() @ camera.world_to_camera[2, :3] + camera.world_to_camera[2, 3]
@@ -156,6 +161,31 @@ def test_planning_masks_match_the_data_masks(robot: str) -> None:
     masks = arm.masks(q, gripper, [view.to_camera() for view in views]).numpy()
     scores = mask_iou(masks, truth).mean(0)
     assert scores.min() >= 0.9, f"{robot}: mean IoU per view {scores.round(3).tolist()}"
+
+
+@pytest.mark.parametrize("robot", ["so101", "franka", "ur5", "kinova", "z1"])
+def test_compiled_and_torch_scans_agree(robot: str) -> None:
+    """The CPU's compiled scan and the batched torch scan (the GPU's) draw the same masks: every shipped
+    robot in the task's views and in a view from within its own links (links clipped at the near plane),
+    at 1, 2 and 3 samples per pixel, in float32 and float64."""
+    spec, variant = registered_spec(robot)
+    arm = ArmRobot(spec, variant)
+    q = random_joints(arm.kinematics, 50, seed=41)
+    home = {link: pose[0, :3, 3].numpy() for link, pose in arm.kinematics.link_poses(q[:1]).items()}
+    links = list(home)
+    eye, target = home[links[len(links) // 2]], home[links[-1]]
+    inside = CameraConfig(name="inside", eye=tuple(eye), target=tuple(target + [0.0, 0.0, -0.05]), fovy_deg=80.0)
+    cameras = [view.to_camera() for view in contract_views()] + [inside.to_camera()]
+    depth = np.array([pose[:, :3, 3].numpy() @ cameras[-1].world_to_camera[2, :3] for pose in arm.kinematics.link_poses(q).values()])
+    assert (depth + cameras[-1].world_to_camera[2, 3] < 0.02).any(), "links must reach the near plane of the inside view"
+    for supersample, dtype in ((2, torch.float32), (1, torch.float32), (3, torch.float64)):
+        masks = {
+            scan: TorchMaskRenderer(spec, cameras, variant, supersample=supersample, dtype=dtype, scan=scan).render_joints(q.to(dtype))
+            for scan in SCANS
+        }
+        assert masks["torch"].any((-2, -1)).sum(0).min() >= 5, "every view must show the robot in some configurations"
+        differ = (masks["compiled"] != masks["torch"]).float().mean().item()
+        assert differ <= 1e-4, f"{robot}, supersample {supersample}, {dtype}: {differ:.2e} of the pixels differ"
 
 
 def test_shapes_chunks_dtypes_and_empty_batches() -> None:
@@ -188,6 +218,10 @@ def test_rasteriser_rejects_bad_inputs() -> None:
         SilhouetteRasteriser([(vertices, np.array([[0, 1, 3]]))])
     with pytest.raises(ValueError, match="dtype"):
         SilhouetteRasteriser([(vertices, np.array([[0, 1, 2]]))], dtype=torch.float16)
+    with pytest.raises(ValueError, match="CPU only"):
+        SilhouetteRasteriser([(vertices, np.array([[0, 1, 2]]))], device="meta", scan="compiled")
+    with pytest.raises(ValueError, match="scan"):
+        SilhouetteRasteriser([(vertices, np.array([[0, 1, 2]]))], scan="numba")  # type: ignore[arg-type]
     rasteriser = SilhouetteRasteriser([(vertices, np.array([[0, 1, 2]]))])
     pixel_from_link, eye = camera_frame_inputs(np.eye(3))
     with pytest.raises(ValueError, match=r"\[1, 4, 3, b\]"):

@@ -34,6 +34,7 @@ candidates as the study budget (100 x 3).
     python benchmarks/bench_planning_overhead.py --models "ra cpu" "ra paper" --budgets "study (100 x 3)"
     python benchmarks/bench_planning_overhead.py --append benchmarks/RESULTS.md
     python benchmarks/bench_planning_overhead.py --device cuda --models "ra cpu" "ra paper"
+    python benchmarks/bench_planning_overhead.py --models static "ra cpu" --mask-scans compiled torch
 
 With ``--device cuda`` the controller (world model, robot masks and IK) runs on the GPU and every
 timed call ends with ``torch.cuda.synchronize``, so each part is charged its own kernels.
@@ -57,6 +58,7 @@ from _sections import emit, header, named_paths  # noqa: E402
 import rac_core  # noqa: E402
 from rac_core.build import build_task  # noqa: E402
 from rac_core.control.episodes import environment_for  # noqa: E402
+from rac_core.robot.mask_renderer import TorchMaskRenderer  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "configs" / "push_franka.yaml"
@@ -117,11 +119,28 @@ def instrument(controller: rac_core.Controller, watch: Stopwatch) -> None:
     controller.cost = watch.wrap("cost", controller.cost)
 
 
-class Row:
-    """One (world model, budget) controller, instrumented, planning from push instance 0."""
+def use_mask_scan(robot: Any, scan: str) -> None:
+    """Make ``robot`` render its masks with the rasteriser's ``scan`` (``compiled`` or ``torch``)."""
+    renderers: dict[tuple, TorchMaskRenderer] = {}
 
-    def __init__(self, config: dict[str, Any]) -> None:
+    def renderer(cameras: list[Any]) -> TorchMaskRenderer:
+        key = tuple((c.name, c.width, c.height, c.K.tobytes(), c.world_to_camera.tobytes()) for c in cameras)
+        if key not in renderers:
+            renderers[key] = TorchMaskRenderer(
+                robot.spec, cameras, robot.variant, tolerance_px=robot.mask_tolerance_px, device=robot.device, scan=scan
+            )
+        return renderers[key]
+
+    robot.renderer = renderer
+
+
+class Row:
+    """One (world model, budget, mask scan) controller, instrumented, planning from push instance 0."""
+
+    def __init__(self, config: dict[str, Any], mask_scan: str | None = None) -> None:
         self.controller = rac_core.build(config)
+        if mask_scan is not None:
+            use_mask_scan(self.controller.robot, mask_scan)
         task = build_task("push")
         self.env = environment_for(self.controller, task)
         instance = task.instance(0, self.controller.robot.spec)
@@ -181,14 +200,15 @@ def world_models(names: list[str], checkpoints: dict[str, Path]) -> dict[str, di
     return models
 
 
-def run(models: dict[str, dict[str, Any]], budgets: list[str], repeats: int, device: str) -> str:
+def run(models: dict[str, dict[str, Any]], budgets: list[str], repeats: int, device: str, mask_scans: list[str | None]) -> str:
     """Every row's first step (a warm-up: with ``compile``, the compilation), then the timed steps in
     alternation, row after row, so that a machine getting busier or quieter affects all rows alike."""
     base = {**yaml.safe_load(CONFIG.read_text()), "device": device}
     rows = {
-        (wm_name, budget_name): Row({**base, "world_model": wm, "planner": BUDGETS[budget_name]})
+        (wm_name + (f", {scan} mask scan" if scan else ""), budget_name): Row({**base, "world_model": wm, "planner": BUDGETS[budget_name]}, scan)
         for wm_name, wm in models.items()
         for budget_name in budgets
+        for scan in mask_scans
     }
     try:
         first = {}
@@ -224,10 +244,14 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="timed planning steps per row (the median is reported)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is faster when other jobs share the cores)")
     parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="where the controller runs")
+    parser.add_argument("--mask-scans", nargs="+", choices=["compiled", "torch"], default=None,
+                        help="a row per mask rasteriser scan (default: the device's own, one row)")
     parser.add_argument("--append", type=Path, help="append the section to this markdown file")
     args = parser.parse_args()
     if args.device == "cuda" and not torch.cuda.is_available():
         raise SystemExit("--device cuda: torch sees no CUDA device")
+    if args.device == "cuda" and args.mask_scans and "compiled" in args.mask_scans:
+        raise SystemExit("--mask-scans compiled: the compiled scan runs on the CPU only")
     torch.set_num_threads(args.threads)
 
     load = os.getloadavg()[0]
@@ -235,7 +259,7 @@ def main() -> None:
         checkpoints = named_paths(args.checkpoint, "--checkpoint", bare_name="ra (trained)")
     except ValueError as error:
         parser.error(str(error))
-    table = run(world_models(args.models, checkpoints), args.budgets, args.repeats, args.device)
+    table = run(world_models(args.models, checkpoints), args.budgets, args.repeats, args.device, args.mask_scans or [None])
     head = header(
         "Planning step breakdown (P_r, world model, cost, planner)",
         f"load average {load:.1f} before, {os.getloadavg()[0]:.1f} after",

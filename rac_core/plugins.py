@@ -70,6 +70,7 @@ BUILTIN_PLUGINS: dict[str, str] = {
     f"{BUILTINS}.simulator": "rac_core.world_models.simulator",
     f"{BUILTINS}.learned": "rac_core.world_models.learned",
     f"{BUILTINS}.cyclegan": "rac_core.world_models.cyclegan.kind",
+    f"{BUILTINS}.ensemble": "rac_core.world_models.ensemble",
     f"{BUILTINS}.tasks": "rac_core.sim.tasks",
 }
 

@@ -154,6 +154,9 @@ class Prediction:
         start_memory: optional world memory of the V views up to the start frame
             (``observation.world_memory``): what the camera saw earlier of the pixels the robot
             hides in ``start_images``.
+        members: optional [M, B, T, V, 3, H, W] the predictions of an ensemble's M members
+            (:mod:`rac_core.world_models.ensemble`), ``images`` being their mean. The controller then
+            scores each member's images and averages the M costs of a candidate; costs need not know.
     """
 
     images: torch.Tensor
@@ -161,6 +164,7 @@ class Prediction:
     start_images: torch.Tensor | None = None
     start_masks: torch.Tensor | None = None
     start_memory: WorldMemory | None = None
+    members: torch.Tensor | None = None
 
     @classmethod
     def starting_at(cls, observation: Observation, images: torch.Tensor, robot: RobotRollout) -> "Prediction":

@@ -362,7 +362,7 @@ def test_a_duplicate_kind_is_an_error_naming_both_distributions(tmp_path: Path, 
 
 
 def test_misspelled_plugin_names_in_the_selection_warn(monkeypatch: pytest.MonkeyPatch) -> None:
-    typo = r"only names a plugin that is not installed: 'frankaa' \(did you mean 'franka'\?\); installed plugins: builtins, builtins.cyclegan, builtins.learned, .*franka"
+    typo = r"only names a plugin that is not installed: 'frankaa' \(did you mean 'franka'\?\); installed plugins: builtins, builtins.cyclegan, builtins.ensemble, builtins.learned, .*franka"
     with pytest.warns(PluginSelectionWarning, match=typo):
         host = PluginHost(only={"frankaa", "so101"}).load()
     assert host.notices and "frankaa" in host.notices[0]

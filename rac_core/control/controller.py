@@ -10,7 +10,7 @@ import torch
 from rac_core.camera import Camera
 from rac_core.config import ControllerConfig
 from rac_core.control.stopping import GoalStop, observed_world_error
-from rac_core.protocols import ActionBounds, ContractError, Cost, Goal, Objective, Observation, Planner, RobotModel, WorldModel
+from rac_core.protocols import ActionBounds, ContractError, Cost, Goal, Objective, Observation, Planner, Prediction, RobotModel, WorldModel
 from rac_core.world_memory import WorldMemory
 
 __all__ = ["Controller", "PlanStep"]
@@ -132,11 +132,11 @@ class Controller:
             actions = self.command(actions if horizon is None else actions[:, :horizon], gripper)
             robot = self.robot.rollout(observation.robot_state, actions, self.cameras)
             prediction = self.world_model.predict(observation, actions, robot)
-            cost = self.cost(prediction, goal)
-            if not isinstance(cost, torch.Tensor) or tuple(cost.shape) != (actions.shape[0],):
-                got = f"shape {list(cost.shape)}" if isinstance(cost, torch.Tensor) else f"a {type(cost).__name__}"
-                raise ContractError(f"{self._component('cost')} returned {got}, expected a tensor [B] with B = {actions.shape[0]}")
-            return cost
+            if prediction.members is None:
+                return self._scored(prediction, goal, actions.shape[0])
+            # An ensemble: each member's prediction scored on its own, the costs averaged.
+            members = [replace(prediction, images=images, members=None) for images in prediction.members]
+            return torch.stack([self._scored(member, goal, actions.shape[0]) for member in members]).mean(0)
 
         return evaluate
 
@@ -181,6 +181,14 @@ class Controller:
     def act(self, observation: Observation, goal: Goal) -> torch.Tensor:
         """The action ``[A]`` to execute now."""
         return self.plan(observation, goal).action
+
+    def _scored(self, prediction: Prediction, goal: Goal, batch: int) -> torch.Tensor:
+        """The cost [B] of ``prediction``, checked."""
+        cost = self.cost(prediction, goal)
+        if not isinstance(cost, torch.Tensor) or tuple(cost.shape) != (batch,):
+            got = f"shape {list(cost.shape)}" if isinstance(cost, torch.Tensor) else f"a {type(cost).__name__}"
+            raise ContractError(f"{self._component('cost')} returned {got}, expected a tensor [B] with B = {batch}")
+        return cost
 
     def _with_masks(self, observation: Observation) -> Observation:
         """``observation`` with its robot masks, rendered by P_r from its joints where it has none."""

@@ -23,6 +23,9 @@ for the triangle right of or below it (OpenGL's top-left rule, but for ties on s
 nothing nearer than the near plane is drawn: triangles crossing it are clipped, and the clipped
 outlines' edges step the count as well. Links wholly outside the view are skipped.
 
+On the CPU the masks are drawn by the same algorithm compiled, one loop per pose
+(:mod:`~rac_core.robot.raster_scan`); the tensor form below is what runs on other devices.
+
 :meth:`SilhouetteRasteriser.depth` rasterises every triangle's spans instead (slower, for depth images):
 each covered sample gets the depth of the nearest triangle there.
 
@@ -97,7 +100,7 @@ class SilhouetteRasteriser:
         device: where the tables live and the work happens.
         dtype: float32 or float64.
         scan: how the silhouette edges are scanned: ``compiled``, one compiled loop per pose
-            (:mod:`~rac_core.robot.raster_scan`, CPU only, several times faster there), or ``torch``, batched
+            (:mod:`~rac_core.robot.raster_scan`, CPU only, about twice as fast there), or ``torch``, batched
             tensor operations on any device. None picks ``compiled`` on the CPU, else ``torch``. Both give
             the same masks up to rounding at samples on an edge; :meth:`depth` is torch's either way.
 

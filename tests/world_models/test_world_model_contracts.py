@@ -43,6 +43,13 @@ class TestVFState(WorldModelContract):
     config: ClassVar[dict] = {**TINY, "action_dim": 5}  # the unit-box stand-in normalises its states
 
 
+class TestEnsemble(WorldModelContract):
+    """Two members of different kinds: the world as it is and a tiny fresh Visual Foresight model."""
+
+    kind = "ensemble"
+    config: ClassVar[dict] = {"members": [{"kind": "static"}, {"kind": "vf", **TINY}]}
+
+
 class TestCycleGAN(WorldModelContract):
     """An untrained tiny translator in front of a tiny fresh VF+State model."""
 

@@ -92,7 +92,9 @@ class CycleGANWorldModel:
         if actions.ndim != 3 or actions.shape[-1] != self.action_dim:
             raise ValueError(f"actions must be [B, T, {self.action_dim}], got {tuple(actions.shape)}")
         inner = self.inner.predict(self.translate(observation), actions, robot)
-        return Prediction.starting_at(observation, inner.images, inner.robot)
+        prediction = Prediction.starting_at(observation, inner.images, inner.robot)
+        prediction.members = inner.members  # an inner ensemble's
+        return prediction
 
     def close(self) -> None:
         self.inner.close()

@@ -37,7 +37,7 @@ from rac_core.camera import Camera  # noqa: E402
 from rac_core.robot.decimate import decimated  # noqa: E402
 from rac_core.robot.kinematics import Kinematics  # noqa: E402
 from rac_core.robot.mujoco_model import robot_mjspec  # noqa: E402
-from rac_core.robot.raster import SilhouetteRasteriser, weld, wind_outward  # noqa: E402
+from rac_core.robot.raster import Scan, SilhouetteRasteriser, resolve_scan, weld, wind_outward  # noqa: E402
 from rac_core.robot.spec import RobotSpec  # noqa: E402
 from rac_core.robot.variants import RobotVariant  # noqa: E402
 
@@ -105,7 +105,7 @@ class TorchMaskRenderer:
         device: torch.device | str = "cpu",
         dtype: torch.dtype = torch.float32,
         chunk_size: int = 1024,
-        scan: Literal["compiled", "torch"] | None = None,
+        scan: Scan | None = None,
     ) -> None:
         if not cameras:
             raise ValueError("at least one camera is needed")
@@ -132,7 +132,7 @@ class TorchMaskRenderer:
         (self.height, self.width), = sizes
         self.supersample, self.near, self.chunk_size = supersample, near, chunk_size
         self.device, self.dtype = torch.device(device), dtype
-        self.scan: Literal["compiled", "torch"] = scan or ("compiled" if self.device.type == "cpu" else "torch")
+        self.scan = resolve_scan(scan, self.device)
         self._work_dtype = torch.float64 if dtype == torch.float64 else torch.float32
         self._kinematics: Kinematics | None = None
 

@@ -48,7 +48,24 @@ from typing import Literal
 import numpy as np
 import torch
 
-__all__ = ["SilhouetteRasteriser", "weld", "wind_outward"]
+__all__ = ["Scan", "SilhouetteRasteriser", "resolve_scan", "weld", "wind_outward"]
+
+
+Scan = Literal["compiled", "torch"]
+
+
+def resolve_scan(scan: Scan | None, device: torch.device) -> Scan:
+    """The silhouette scan to use on ``device``: ``scan`` checked, or by default ``compiled`` on the CPU
+    and ``torch`` elsewhere.
+
+    Raises:
+        ValueError: another name, or ``compiled`` off the CPU.
+    """
+    if scan is None:
+        return "compiled" if device.type == "cpu" else "torch"
+    if scan not in ("compiled", "torch") or (scan == "compiled" and device.type != "cpu"):
+        raise ValueError(f"scan must be 'compiled' (CPU only) or 'torch', got {scan!r} on {device}")
+    return scan
 
 
 def weld(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -116,18 +133,14 @@ class SilhouetteRasteriser:
         meshes: Sequence[tuple[np.ndarray, np.ndarray]],
         device: torch.device | str = "cpu",
         dtype: torch.dtype = torch.float32,
-        scan: Literal["compiled", "torch"] | None = None,
+        scan: Scan | None = None,
     ) -> None:
         if not meshes:
             raise ValueError("at least one mesh is needed")
         if dtype not in (torch.float32, torch.float64):
             raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype}")
         self.device, self.dtype = torch.device(device), dtype
-        if scan is None:
-            scan = "compiled" if self.device.type == "cpu" else "torch"
-        if scan not in ("compiled", "torch") or (scan == "compiled" and self.device.type != "cpu"):
-            raise ValueError(f"scan must be 'compiled' (CPU only) or 'torch', got {scan!r} on {self.device}")
-        self.scan: Literal["compiled", "torch"] = scan
+        self.scan = resolve_scan(scan, self.device)
         meshes = [
             (np.asarray(vertices, dtype=np.float64).reshape(-1, 3), np.asarray(faces, dtype=np.int64).reshape(-1, 3))
             for vertices, faces in meshes

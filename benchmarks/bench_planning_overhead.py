@@ -58,7 +58,7 @@ from _sections import emit, header, named_paths  # noqa: E402
 import rac_core  # noqa: E402
 from rac_core.build import build_task  # noqa: E402
 from rac_core.control.episodes import environment_for  # noqa: E402
-from rac_core.robot.mask_renderer import TorchMaskRenderer  # noqa: E402
+from rac_core.robot.raster import resolve_scan  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "configs" / "push_franka.yaml"
@@ -119,28 +119,14 @@ def instrument(controller: rac_core.Controller, watch: Stopwatch) -> None:
     controller.cost = watch.wrap("cost", controller.cost)
 
 
-def use_mask_scan(robot: Any, scan: str) -> None:
-    """Make ``robot`` render its masks with the rasteriser's ``scan`` (``compiled`` or ``torch``)."""
-    renderers: dict[tuple, TorchMaskRenderer] = {}
-
-    def renderer(cameras: list[Any]) -> TorchMaskRenderer:
-        key = tuple((c.name, c.width, c.height, c.K.tobytes(), c.world_to_camera.tobytes()) for c in cameras)
-        if key not in renderers:
-            renderers[key] = TorchMaskRenderer(
-                robot.spec, cameras, robot.variant, tolerance_px=robot.mask_tolerance_px, device=robot.device, scan=scan
-            )
-        return renderers[key]
-
-    robot.renderer = renderer
-
-
 class Row:
     """One (world model, budget, mask scan) controller, instrumented, planning from push instance 0."""
 
     def __init__(self, config: dict[str, Any], mask_scan: str | None = None) -> None:
         self.controller = rac_core.build(config)
         if mask_scan is not None:
-            use_mask_scan(self.controller.robot, mask_scan)
+            robot = self.controller.robot
+            robot.mask_scan = resolve_scan(mask_scan, robot.device)
         task = build_task("push")
         self.env = environment_for(self.controller, task)
         instance = task.instance(0, self.controller.robot.spec)

@@ -25,6 +25,7 @@ from rac_core.robot.ik import solve_ik
 from rac_core.robot.kinematics import Kinematics
 from rac_core.robot.learned_dynamics import LearnedDynamics, load_dynamics
 from rac_core.robot.mask_renderer import TorchMaskRenderer
+from rac_core.robot.raster import Scan, resolve_scan
 from rac_core.robot.spec import RobotSpec
 from rac_core.robot.variants import RobotVariant
 
@@ -108,6 +109,8 @@ class ArmRobot:
         device: where rollouts and masks are computed.
         mask_tolerance_px: see :class:`RobotConfig`.
         ik_iterations: see :class:`RobotConfig`.
+        mask_scan: the mask rasteriser's scan (:func:`~rac_core.robot.raster.resolve_scan`; None: the
+            device's default, ``compiled`` on the CPU).
     """
 
     def __init__(
@@ -118,6 +121,7 @@ class ArmRobot:
         device: torch.device | str = "cpu",
         mask_tolerance_px: float | None = None,
         ik_iterations: int = 60,
+        mask_scan: Scan | None = None,
     ) -> None:
         self.spec = spec
         self.variant = variant
@@ -127,6 +131,7 @@ class ArmRobot:
         self.kinematics = Kinematics.from_spec(spec, variant)
         self.mask_tolerance_px = spec.mask_tolerance_px if mask_tolerance_px is None else mask_tolerance_px
         self.ik_iterations = ik_iterations
+        self.mask_scan = resolve_scan(mask_scan, self.device)
         self._renderers: dict[tuple[Any, ...], TorchMaskRenderer] = {}
         self._gripper_open = torch.tensor(spec.gripper_open, dtype=torch.float64)
         self._gripper_closed = torch.tensor(spec.gripper_closed, dtype=torch.float64)
@@ -246,8 +251,8 @@ class ArmRobot:
         return renderer.render_joints(q, self.gripper_joints(gripper.to(q)))
 
     def renderer(self, cameras: list[Camera]) -> TorchMaskRenderer:
-        """The torch mask renderer for these cameras (built once per camera set)."""
-        key = tuple((c.name, c.width, c.height, c.K.tobytes(), c.world_to_camera.tobytes()) for c in cameras)
+        """The torch mask renderer for these cameras (built once per camera set and :attr:`mask_scan`)."""
+        key = (self.mask_scan, *((c.name, c.width, c.height, c.K.tobytes(), c.world_to_camera.tobytes()) for c in cameras))
         if key not in self._renderers:
             self._renderers[key] = TorchMaskRenderer(
                 self.spec,
@@ -255,6 +260,7 @@ class ArmRobot:
                 self.variant,
                 tolerance_px=self.mask_tolerance_px,
                 device=self.device,
+                scan=self.mask_scan,
             )
         return self._renderers[key]
 

@@ -186,6 +186,11 @@ def test_compiled_and_torch_scans_agree(robot: str) -> None:
         assert masks["torch"].any((-2, -1)).sum(0).min() >= 5, "every view must show the robot in some configurations"
         differ = (masks["compiled"] != masks["torch"]).float().mean().item()
         assert differ <= 1e-4, f"{robot}, supersample {supersample}, {dtype}: {differ:.2e} of the pixels differ"
+    arm.mask_scan = "torch"  # the robot model renders with the scan it is given
+    closed = torch.zeros(len(q))
+    assert arm.renderer(cameras).scan == "torch"
+    differ = (arm.masks(q, closed, cameras) != ArmRobot(spec, variant).masks(q, closed, cameras)).float().mean().item()
+    assert differ <= 1e-4, f"{robot}: the torch-scan robot model's masks differ in {differ:.2e} of the pixels"
 
 
 def test_shapes_chunks_dtypes_and_empty_batches() -> None:
